@@ -1,0 +1,72 @@
+"""Every constant of the study in one place.
+
+The first block is what the paper states (Brilli et al., ICRA 2023; section and equation
+numbers are the paper's). The second block is what the paper leaves open: each value there is a
+reconstruction, listed with its reason in the README ("What the paper leaves open").
+"""
+
+from __future__ import annotations
+
+import math
+
+# --- Stated by the paper ---------------------------------------------------------------
+F_S = 5.0  # controller rate f_s [Hz] (Sec. IV-A.1)
+DT = 1.0 / F_S  # control period [s]
+J_MAX = 2.0  # jerk saturation j_max [m/s^3] (Sec. IV-A.1)
+MASS = 1.0  # MAV mass m [kg] (Sec. IV-A.1)
+GRAVITY = 9.8  # |g| [m/s^2] (eq. 2)
+E_P_MAX = 25.0  # position-error threshold e_p,max [m] (Sec. IV-C)
+V_D_TRAIN = 2.0  # requested speed during training [m/s] (Sec. IV-A.1)
+EVAL_SPEEDS = (2.0, 3.0, 3.5)  # requested speeds in evaluation [m/s] (Sec. IV-A.2)
+X_MAX_CORRIDOR = 180.0  # [m] (Sec. IV-A.1)
+X_MAX_FP = 90.0  # football pitch [m] (Sec. IV-A.2)
+X_MAX_PG = 35.0  # playground [m] (Sec. IV-A.2)
+CORRIDOR_LENGTH = 200.0  # [m] (Sec. IV-A.1)
+CORRIDOR_WIDTH = 16.0  # [m]
+CORRIDOR_HEIGHT = 10.0  # [m]
+IMAGE_SIZE = (144, 256)  # camera (H, W) [px] (Sec. IV-A)
+FOV_DEG = 90.0  # horizontal field of view [deg] (Sec. IV-A)
+N_TRIALS = 10  # N_tr (Sec. IV-C)
+START_Y_VARIANCE = 3.0  # y_n ~ N(0, 3) (Sec. IV-C)
+JERK_NOISE_VARIANCE = 0.01  # additive jerk noise N(0, 0.01) (Sec. IV-C)
+# APF-CATF gains (Sec. IV-B)
+K_P = 0.1
+K_V = 1.0
+K_A = 3.0
+DELTA_2 = 5.0  # keep-out radius [m]
+# SAC (Sec. IV-A.3)
+SAC_TOTAL_STEPS = 1_000_000
+SAC_BATCH_SIZE = 256
+MLP_LAYERS = (256, 128, 64)
+RESNET_FEATURES = 512
+
+# --- Reconstructed [R]: the paper does not state these -----------------------------------
+MAV_RADIUS = 0.3  # collision sphere of the MAV [m]
+FLOOR_Z = -2.0  # the MAV starts 2 m above the floor [m]
+CORRIDOR_X0 = -10.0  # corridor starts 10 m behind the start point [m]
+START_Y_STD = math.sqrt(START_Y_VARIANCE)  # N's second argument read as a variance
+JERK_NOISE_STD = math.sqrt(JERK_NOISE_VARIANCE)  # likewise
+CAMERA_NEAR = 0.05  # near clipping plane [m]
+CAMERA_FAR = 60.0  # far clipping plane [m]
+CAMERA_BODY_FIXED = True  # camera tilts with the body (False: level gimbal)
+COLLISION_SUBSTEPS = 4  # capsule segments per control step for the swept-sphere test
+ATTITUDE_SUBSTEPS = 20  # substeps of R' = R[w]x per control period
+# APF-CATF: the AVCFFF cushion field (cited, not given, by the paper)
+APF_DEPTH_MAX = 20.0  # depth pixels beyond this are dropped [m]
+APF_VOXEL = 0.25  # voxel size of V(t_i) [m]
+APF_DELTA_1 = 1.0  # inner radius of the cushion [m]
+APF_K_PUSH = 1.5  # push-out gain inside delta_1 [m/s]
+APF_V_MAX_FACTOR = 1.5  # |v_ref| <= factor * |v_d|
+# S-DOD optimal path (eq. 12)
+DOD_VOXEL = 0.5  # ground-truth grid resolution for Dijkstra [m]
+DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line)
+
+
+def x_max_for(world_kind: str) -> float:
+    """x_max of eq. 7 for a world kind ("corridor", "FP", "PG")."""
+    return {"corridor": X_MAX_CORRIDOR, "FP": X_MAX_FP, "PG": X_MAX_PG}[world_kind]
+
+
+def i_max_for(x_max: float, v_d: float) -> int:
+    """Smallest integer i_max >= f_s * T_max with T_max = x_max / |v_d| (eq. 7)."""
+    return math.ceil(F_S * x_max / v_d - 1e-9)
