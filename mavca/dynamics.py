@@ -1,0 +1,128 @@
+"""The jerk-driven quadrotor of Sec. III-B: eq. 2-6, integrated exactly over each control period.
+
+The control input is the jerk u = p''' (eq. 6), held constant over a period (zero-order hold), so
+position, velocity and acceleration follow a cubic in time and are integrated exactly. The
+physical inputs of eq. 2 are recovered from (a, R, u) through eq. 3 and 5: the thrust
+f = m e^lambda with e^lambda = |a + g|, the body rates (omega_1, omega_2) from
+q = e^-lambda R^T u = [omega_2, -omega_1, lambda_dot], and omega_3 = 0 (constant heading).
+The attitude R is propagated with R' = R [omega]x. Pure numpy: nothing here knows about
+rendering or worlds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavca import paper
+
+GRAVITY_VECTOR = np.array([0.0, 0.0, paper.GRAVITY])
+
+
+@dataclass(frozen=True)
+class MAVState:
+    """Position, velocity, acceleration (inertial frame) and attitude R (body -> inertial)."""
+
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    R: np.ndarray
+
+
+@dataclass(frozen=True)
+class PhysicalInputs:
+    """The inputs of system (2) that realise a jerk command: thrust f, body rates omega, lambda_dot."""
+
+    thrust: float
+    body_rates: np.ndarray
+    lambda_dot: float
+
+
+def hover(position: np.ndarray) -> MAVState:
+    """A MAV hovering at `position`, level, heading along inertial x."""
+    zero = np.zeros(3)
+    return MAVState(np.asarray(position, dtype=float).copy(), zero.copy(), zero.copy(), np.eye(3))
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]x, the matrix of the cross product w x (.)."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """exp([w]x) by Rodrigues' formula."""
+    theta = float(np.linalg.norm(w))
+    k = skew(w)
+    if theta < 1e-12:
+        return np.eye(3) + k
+    return np.eye(3) + np.sin(theta) / theta * k + (1.0 - np.cos(theta)) / theta**2 * (k @ k)
+
+
+def thrust_direction(a: np.ndarray) -> np.ndarray:
+    """R_3 = (a + g) / |a + g|, the body z-axis that eq. 2 requires for acceleration a."""
+    f = a + GRAVITY_VECTOR
+    return f / np.linalg.norm(f)
+
+
+def physical_inputs(a: np.ndarray, R: np.ndarray, u: np.ndarray) -> PhysicalInputs:
+    """Thrust and body rates that produce jerk u at acceleration a and attitude R (eq. 3, 5)."""
+    e_lambda = float(np.linalg.norm(a + GRAVITY_VECTOR))
+    q = R.T @ u / e_lambda  # q = [omega_2, -omega_1, lambda_dot]
+    body_rates = np.array([-q[1], q[0], 0.0])
+    return PhysicalInputs(paper.MASS * e_lambda, body_rates, float(q[2]))
+
+
+def integrate_jerk(
+    p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact solution of p''' = u over dt with u constant (the triple integrator)."""
+    return (
+        p + v * dt + a * dt**2 / 2.0 + u * dt**3 / 6.0,
+        v + a * dt + u * dt**2 / 2.0,
+        a + u * dt,
+    )
+
+
+def propagate_attitude(
+    R: np.ndarray, a: np.ndarray, u: np.ndarray, dt: float, substeps: int = paper.ATTITUDE_SUBSTEPS
+) -> np.ndarray:
+    """Integrate R' = R [omega]x over dt while a(t) = a + u t, omega from eq. 5 at each substep.
+
+    Each substep evaluates omega at its midpoint and applies the exact rotation exp([omega h]x);
+    the result is re-orthonormalised. Its third column then matches (a + g)/|a + g| to integration
+    accuracy (the tests bound it); `step` removes that residual, see there.
+    """
+    h = dt / substeps
+    for k in range(substeps):
+        a_mid = a + u * (k + 0.5) * h
+        R_half = R @ so3_exp(physical_inputs(a_mid, R, u).body_rates * h / 2.0)
+        R = R @ so3_exp(physical_inputs(a_mid, R_half, u).body_rates * h)
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
+def align_third_axis(R: np.ndarray, r3: np.ndarray) -> np.ndarray:
+    """Rotate R by the smallest rotation that takes its third column onto unit vector r3."""
+    c = R[:, 2]
+    axis = np.cross(c, r3)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-15:
+        return R
+    angle = np.arctan2(s, float(np.dot(c, r3)))
+    return so3_exp(axis / s * angle) @ R
+
+
+def step(state: MAVState, u: np.ndarray, dt: float = paper.DT) -> tuple[MAVState, PhysicalInputs]:
+    """Advance one control period under constant jerk u; return the new state and the inputs at its start.
+
+    The translational part is exact. The attitude is integrated from the recovered body rates, then
+    its third axis is snapped onto the exact thrust direction (a correction of order 1e-7 rad per
+    step) so that R never drifts from what eq. 2 requires over a 450-step episode.
+    """
+    u = np.asarray(u, dtype=float)
+    inputs = physical_inputs(state.a, state.R, u)
+    p, v, a = integrate_jerk(state.p, state.v, state.a, u, dt)
+    R = propagate_attitude(state.R, state.a, u, dt)
+    R = align_third_axis(R, thrust_direction(a))
+    return MAVState(p, v, a, R), inputs
