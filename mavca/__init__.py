@@ -14,7 +14,7 @@ if "mavca/Teleop-v0" not in registry:
 
 
 def __getattr__(name: str):
-    # Scenario names live with the worlds; importing them lazily keeps `import mavca.dynamics` light.
+    # Scenario names live with the worlds; a lazy import keeps `import mavca.dynamics` light.
     if name in __all__:
         from mavca import worlds
 

@@ -32,7 +32,7 @@ class MAVState:
 
 @dataclass(frozen=True)
 class PhysicalInputs:
-    """The inputs of system (2) that realise a jerk command: thrust f, body rates omega, lambda_dot."""
+    """Inputs of system (2) that realise a jerk: thrust f, body rates omega, lambda_dot."""
 
     thrust: float
     body_rates: np.ndarray
@@ -114,7 +114,7 @@ def align_third_axis(R: np.ndarray, r3: np.ndarray) -> np.ndarray:
 
 
 def step(state: MAVState, u: np.ndarray, dt: float = paper.DT) -> tuple[MAVState, PhysicalInputs]:
-    """Advance one control period under constant jerk u; return the new state and the inputs at its start.
+    """Advance one control period under constant jerk u; return the new state and the inputs.
 
     The translational part is exact. The attitude is integrated from the recovered body rates, then
     its third axis is snapped onto the exact thrust direction (a correction of order 1e-7 rad per
