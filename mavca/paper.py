@@ -60,6 +60,8 @@ APF_V_MAX_FACTOR = 1.5  # |v_ref| <= factor * |v_d|
 # S-DOD optimal path (eq. 12)
 DOD_VOXEL = 0.5  # ground-truth grid resolution for Dijkstra [m]
 DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line)
+DOD_FLOOR = DOD_VOXEL  # S-DOD uses max(d, floor) for d_opt and d_n: d_opt = 0 on a free line
+DOD_RATIO_MAX = 1.0  # S-DOD ratio clipped here: the paper calls 1.0 its maximum (eq. 12)
 
 
 def x_max_for(world_kind: str) -> float:
