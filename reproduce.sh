@@ -21,7 +21,6 @@ setup_venv() {
         echo "[setup] creating $VENV from environment.lock (a few minutes, once)"
         rm -rf "$VENV"
         "$PYTHON" -m venv "$VENV"
-        "$VENV/bin/python" -m pip install --quiet --upgrade pip
         "$VENV/bin/python" -m pip install --quiet -r environment.lock
         "$VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
         echo "$want" > "$STAMP"
