@@ -1,0 +1,82 @@
+"""Evaluation runner: validation, atomic CSVs, resume, and parallel == serial."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mavca import evaluation, paper
+
+SMALL = (36, 64)
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAVCA_CACHE", str(tmp_path / "cache"))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(method="ppo", scenario="PG", v_d=3.5), "apf"),
+        (dict(method="apf", scenario="TL9", v_d=3.5), "TL1"),
+        (dict(method="apf", scenario="train", v_d=3.5), "empty"),
+        (dict(method="apf", scenario="PG", v_d=-1.0), "3.5"),
+        (dict(method="sac", scenario="PG", v_d=2.0), "policy"),
+    ],
+)
+def test_invalid_arguments(kwargs, match, tmp_path):
+    with pytest.raises(ValueError, match=match):
+        evaluation.run_trials(**kwargs, n_trials=1, out_dir=tmp_path, progress=False)
+
+
+def test_csv_write_is_atomic(tmp_path):
+    target = tmp_path / "r.csv"
+    evaluation._write_csv_atomic(pd.DataFrame({"seed": [0, 1]}), target)
+
+    class Broken(pd.DataFrame):
+        def to_csv(self, *args, **kwargs):
+            args[0].write("seed\n9")
+            raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        evaluation._write_csv_atomic(Broken({"seed": [5]}), target)
+    assert pd.read_csv(target).seed.tolist() == [0, 1]
+    assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
+
+
+def test_apf_trials_resume(tmp_path, monkeypatch):
+    df = evaluation.run_trials(
+        "apf", "PG", 3.5, n_trials=2, seed=7, out_dir=tmp_path, image_size=SMALL, progress=False
+    )
+    assert list(df.trial) == [0, 1] and list(df.seed) == [7, 8]
+    assert set(evaluation.COLUMNS) <= set(df.columns)
+    i_max = paper.i_max_for(paper.X_MAX_PG, 3.5)
+    assert (df.steps <= i_max).all() and (
+        df.success == ~(df.collision | df.deviation_exceeded)
+    ).all()
+    csv = evaluation.results_path(tmp_path, "apf", "PG", 3.5)
+    pd.testing.assert_frame_equal(pd.read_csv(csv), df, check_dtype=False)
+    assert not list(tmp_path.rglob("*.tmp"))
+    for seed, steps in zip(df.seed, df.steps, strict=True):
+        traj = evaluation.load_trajectory(
+            evaluation.trajectory_path(tmp_path, "apf", "PG", 3.5, seed)
+        )
+        assert traj["p"].shape == (steps + 1, 3) and traj["u"].shape == (steps, 3)
+        assert np.all(np.abs(traj["u"]) <= paper.J_MAX)
+
+    flown = []
+    real = evaluation.run_spec
+    monkeypatch.setattr(evaluation, "run_spec", lambda spec: flown.append(spec.seed) or real(spec))
+    again = evaluation.run_trials(
+        "apf", "PG", 3.5, n_trials=3, seed=7, out_dir=tmp_path, image_size=SMALL, progress=False
+    )
+    assert flown == [9]  # seeds 7 and 8 come from disk
+    pd.testing.assert_frame_equal(again.iloc[:2], df, check_dtype=False)
+
+
+def test_parallel_matches_serial(tmp_path):
+    kw = dict(n_trials=2, seed=3, image_size=SMALL, progress=False)
+    serial = evaluation.run_trials("apf", "PG", 3.5, out_dir=tmp_path / "a", workers=1, **kw)
+    parallel = evaluation.run_trials("apf", "PG", 3.5, out_dir=tmp_path / "b", workers=2, **kw)
+    cols = ["seed", "success", "collision", "steps", "mean_displacement", "ace", "ace_eq13"]
+    pd.testing.assert_frame_equal(serial[cols], parallel[cols])
