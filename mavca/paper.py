@@ -62,6 +62,16 @@ DOD_VOXEL = 0.5  # ground-truth grid resolution for Dijkstra [m]
 DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line)
 DOD_FLOOR = DOD_VOXEL  # S-DOD uses max(d, floor) for d_opt and d_n: d_opt = 0 on a free line
 DOD_RATIO_MAX = 1.0  # S-DOD ratio clipped here: the paper calls 1.0 its maximum (eq. 12)
+# Worlds (SPEC 4): generator parameters of the corridors and outdoor scenes
+WALL_THICKNESS = 0.5  # walls, floor and ceiling slabs, just outside the flyable region [m]
+PANEL_SIZE = 5.0  # slabs split into ~5 m panels: pybullet maps a texture once per box face [m]
+N_OBJECTS = (40, 70)  # objects per corridor, inclusive range (SPEC 4)
+OBJECT_SCALE = (0.7, 1.4)  # size scale of corridor objects (SPEC 4)
+LINE_FRACTION = 1.0 / 3.0  # at least this share of objects intersects the inflated line (SPEC 4)
+LINE_MARGIN = 1.0  # "intersects the line" = comes within this distance of a point (x, 0, 0) [m]
+START_CLEAR_X = 6.0  # no object closer than this to the start along x [m]
+CORRIDOR_OBJECTS_X_END = 185.0  # no corridor object beyond this x [m]
+PASSAGE_MIN = 2.0  # at every x a free gap in y at least this wide is left between objects [m]
 
 
 def x_max_for(world_kind: str) -> float:
