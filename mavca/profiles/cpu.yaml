@@ -1,0 +1,61 @@
+# cpu: learns on two CPU cores in at most two hours (SPEC.md section 7). Pixel SAC on CPU is bound
+# by the CNN's gradient steps, so the encoder is trained once by supervision (coarse depth from
+# the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features.
+name: cpu
+seed: 0
+total_steps: 300000
+torch_threads: 1
+checkpoint_freq: 25000
+memory_fraction: 0.5            # the replay buffer may take at most this share of free memory
+
+env:
+  id: mavca/Teleop-v0
+  scenario: train
+  v_d: 2.0                      # training speed (Sec. IV-A.1)
+  image_size: [36, 64]          # 1/4 of the paper's 144 x 256, same aspect and FoV
+  eval_noise: true              # start offset and jerk noise of Sec. IV-C also in training [R]
+  n_envs: 2
+  vec_env: subproc
+  kwargs: {}
+
+policy:
+  extractor: pretrained         # resnet34 | compact | pretrained
+  extractor_kwargs: {}
+  net_arch: [256, 128, 64]      # actor and critic MLPs (Fig. 2)
+  encoder_driver: critic        # irrelevant for a frozen encoder
+
+sac:
+  learning_rate: 3.0e-4
+  buffer_size: 300000           # features are 76 float32: ~0.2 GB
+  batch_size: 256               # as the paper
+  learning_starts: 5000
+  train_freq: 1
+  gradient_steps: 1
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: auto
+  target_entropy: auto
+  optimize_memory_usage: false
+
+eval:
+  freq: 25000
+  n_worlds: 10                  # held-out training-like corridors (not TL1-TL4)
+  first_seed: 1000000
+  eval_noise: true
+
+pretrain:
+  n_frames: 30000
+  max_episode_steps: 150
+  noise_std: [0.2, 1.0]         # AR(1) jerk perturbation std range (action units)
+  noise_rho: 0.9
+  grid: [4, 8]                  # coarse depth target: rows x cols of per-cell min depth
+  depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
+  embed_dim: 64
+  channels: [32, 64, 64]
+  kernels: [5, 3, 3]
+  strides: [2, 2, 2]
+  epochs: 15
+  batch_size: 128
+  learning_rate: 1.0e-3
+  val_fraction: 0.1
+  seed: 0

@@ -1,0 +1,902 @@
+"""Train the SAC controller (Sec. III-C, III-D, IV-A.3) from one profile file.
+
+    python -m mavca.train --profile cpu --out runs/cpu [--resume] [--seed 0] [--total-steps N]
+
+A profile (mavca/profiles/{smoke,cpu,paper}.yaml) holds every hyperparameter; `load_profile`
+checks it against `SCHEMA`. Two ways to train, chosen by `policy.extractor`:
+
+- "resnet34" / "compact": SAC on pixels, the image encoder shared by actor and critic (Fig. 2)
+  and trained by the critic's loss (`mavca.policy.SharedEncoderSACPolicy`).
+- "pretrained": an encoder is first trained by supervision to predict a coarse depth grid from
+  the RGB frame (`pretrain_encoder`), then frozen. Since it never changes, SAC trains on its
+  features (computed once per env step, `EncodeObservations`) and the gradient steps only touch
+  small MLPs. At the end the encoder and the heads are assembled into an ordinary SB3 model that
+  takes the RGB frame and the 12-d state (`export_pixel_policy`).
+
+Outputs in `out_dir`: policy.zip (the deployable final policy), best_policy.zip (best held-out
+evaluation), eval.csv, encoder.pt (+ encoder.json), checkpoints/ (model + replay buffer, written
+atomically; `resume=True` continues from the latest), logs/ (CSV + TensorBoard), profile.yaml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import functools
+import io
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import yaml
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
+
+from mavca import paper
+from mavca.policy import (
+    ENCODER_DRIVERS,
+    EXTRACTORS,
+    DepthEncoder,
+    PretrainedEncoderExtractor,
+    SharedEncoderSACPolicy,
+    load_depth_encoder,
+    save_depth_encoder,
+    to_nchw,
+)
+
+PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
+PROFILE_NAMES = ("smoke", "cpu", "paper")
+VEC_ENVS = ("dummy", "subproc")
+DRIVERS = (*ENCODER_DRIVERS, "separate")
+MAVCA_ENV = "mavca/Teleop-v0"  # "separate": one encoder each (SB3's default)
+
+# Every key a profile must have; `pipeline` (parameters of the notebooks) is optional and
+# passed through unchecked. `pretrain` is null unless policy.extractor == "pretrained".
+SCHEMA: dict[str, Any] = {
+    "name": str,
+    "seed": int,
+    "total_steps": int,
+    "torch_threads": int,
+    "checkpoint_freq": int,
+    "memory_fraction": float,
+    "env": {
+        "id": str,
+        "scenario": str,
+        "v_d": float,
+        "image_size": list,
+        "eval_noise": bool,
+        "n_envs": int,
+        "vec_env": str,
+        "kwargs": dict,
+    },
+    "policy": {"extractor": str, "extractor_kwargs": dict, "net_arch": list, "encoder_driver": str},
+    "sac": {
+        "learning_rate": float,
+        "buffer_size": int,
+        "batch_size": int,
+        "learning_starts": int,
+        "train_freq": int,
+        "gradient_steps": int,
+        "gamma": float,
+        "tau": float,
+        "ent_coef": (str, float),
+        "target_entropy": (str, float),
+        "optimize_memory_usage": bool,
+    },
+    "eval": {"freq": int, "n_worlds": int, "first_seed": int, "eval_noise": bool},
+    "pretrain": {
+        "n_frames": int,
+        "max_episode_steps": int,
+        "noise_std": list,
+        "noise_rho": float,
+        "grid": list,
+        "depth_max": float,
+        "embed_dim": int,
+        "channels": list,
+        "kernels": list,
+        "strides": list,
+        "epochs": int,
+        "batch_size": int,
+        "learning_rate": float,
+        "val_fraction": float,
+        "seed": int,
+    },
+}
+OPTIONAL_SECTIONS = ("pipeline",)
+
+
+# --- Profiles ----------------------------------------------------------------------------
+
+
+def load_profile(profile: str | Path | dict) -> dict:
+    """A checked, independent copy of a profile given by name, YAML path or dict."""
+    if isinstance(profile, dict):
+        spec = copy.deepcopy(profile)
+    elif str(profile) in PROFILE_NAMES:
+        spec = yaml.safe_load((PROFILES_DIR / f"{profile}.yaml").read_text())
+    elif str(profile).endswith((".yaml", ".yml")) and Path(profile).is_file():
+        spec = yaml.safe_load(Path(profile).read_text())
+    else:
+        raise ValueError(
+            f"unknown profile {profile!r}; valid profiles: {', '.join(PROFILE_NAMES)} "
+            "(or a path to a .yaml file, or a dict)"
+        )
+    check_profile(spec)
+    return spec
+
+
+def check_profile(spec: dict) -> None:
+    """ValueError naming the problem when a profile misses, adds or mistypes a key."""
+    _check_section(spec, SCHEMA, "profile", skip=OPTIONAL_SECTIONS, nullable=("pretrain",))
+    p = spec
+    _choice(p["policy"]["extractor"], tuple(EXTRACTORS), "policy.extractor")
+    _choice(p["policy"]["encoder_driver"], DRIVERS, "policy.encoder_driver")
+    _choice(p["env"]["vec_env"], VEC_ENVS, "env.vec_env")
+    for key in ("total_steps", "torch_threads", "checkpoint_freq"):
+        _positive(p[key], key)
+    for key in ("n_envs",):
+        _positive(p["env"][key], f"env.{key}")
+    for key in ("buffer_size", "batch_size", "train_freq", "gradient_steps"):
+        _positive(p["sac"][key], f"sac.{key}")
+    _positive(p["eval"]["freq"], "eval.freq")
+    if not 0 < p["memory_fraction"] <= 1:
+        raise ValueError(f"memory_fraction must be in (0, 1], got {p['memory_fraction']}")
+    size = p["env"]["image_size"]
+    if len(size) != 2 or not all(isinstance(n, int) and n >= 8 for n in size):
+        raise ValueError(f"env.image_size must be [height, width], integers >= 8; got {size}")
+    pretrained = p["policy"]["extractor"] == "pretrained"
+    if pretrained != (p["pretrain"] is not None):
+        raise ValueError(
+            "the 'pretrain' section is required for, and only for, extractor 'pretrained'"
+        )
+    if pretrained and p["policy"]["extractor_kwargs"]:
+        raise ValueError(
+            "extractor 'pretrained' takes its architecture from 'pretrain': "
+            "leave extractor_kwargs {}"
+        )
+
+
+def _check_section(
+    spec: Any, schema: dict, where: str, skip: tuple = (), nullable: tuple = ()
+) -> None:
+    if not isinstance(spec, dict):
+        raise ValueError(f"{where} must be a mapping, got {type(spec).__name__}")
+    keys = set(spec) - set(skip)
+    missing, unknown = sorted(set(schema) - keys), sorted(keys - set(schema))
+    if missing or unknown:
+        raise ValueError(
+            f"{where}: missing keys {missing}, unknown keys {unknown}; valid keys: {sorted(schema)}"
+        )
+    for key, kind in schema.items():
+        value = spec[key]
+        if isinstance(kind, dict):
+            if value is None and key in nullable:
+                continue
+            _check_section(value, kind, f"{where}.{key}")
+            continue
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+            spec[key] = value = float(value)
+        if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+            names = " or ".join(k.__name__ for k in kinds)
+            raise ValueError(f"{where}.{key} must be {names}, got {value!r}")
+
+
+def _choice(value: str, valid: tuple, name: str) -> None:
+    if value not in valid:
+        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+
+
+def _positive(value: int, name: str) -> None:
+    if value <= 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+
+
+# --- Environments ------------------------------------------------------------------------
+
+
+def env_kwargs(profile: dict, **overrides: Any) -> dict:
+    """Keyword arguments of gym.make for the profile's training env."""
+    e = profile["env"]
+    kwargs = {
+        "scenario": e["scenario"],
+        "v_d": e["v_d"],
+        "image_size": tuple(e["image_size"]),
+        "eval_noise": e["eval_noise"],
+        **e["kwargs"],
+    }
+    kwargs.update(overrides)
+    return kwargs
+
+
+def make_env(env_id: str, kwargs: dict) -> gym.Env:
+    """Build one env; module-level so that SubprocVecEnv workers can unpickle it."""
+    import mavca  # noqa: F401  (registers mavca/Teleop-v0 in worker processes)
+
+    return Monitor(gym.make(env_id, **kwargs))
+
+
+def make_vec_env(profile: dict, n_envs: int | None = None) -> VecEnv:
+    """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc"."""
+    n = profile["env"]["n_envs"] if n_envs is None else n_envs
+    fns = [functools.partial(make_env, profile["env"]["id"], env_kwargs(profile)) for _ in range(n)]
+    if n > 1 and profile["env"]["vec_env"] == "subproc":
+        return SubprocVecEnv(fns)
+    return DummyVecEnv(fns)
+
+
+def held_out_worlds(n: int, first_seed: int) -> list:
+    """n training-like corridors from generator seeds that training never draws from.
+
+    Training corridors come from each env's own `np_random` stream; these come from
+    `default_rng(first_seed + k)`, so they are new instances of the training distribution (not
+    TL1-TL4, whose layouts are reserved for the evaluation of Table I).
+    """
+    from mavca.worlds import make_world
+
+    return [make_world("train", rng=np.random.default_rng(first_seed + k)) for k in range(n)]
+
+
+class EncodeObservations(VecEnvWrapper):
+    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32)."""
+
+    def __init__(self, venv: VecEnv, encoder: DepthEncoder) -> None:
+        state_dim = venv.observation_space["state"].shape[0]
+        space = spaces.Box(-np.inf, np.inf, (encoder.embed_dim + state_dim,), np.float32)
+        super().__init__(venv, observation_space=space)
+        self.encoder = encoder.eval().requires_grad_(False)
+
+    def encode(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        return encode_batch(self.encoder, obs["image"], obs["state"])
+
+    def reset(self) -> np.ndarray:
+        return self.encode(self.venv.reset())
+
+    def step_wait(self):  # noqa: ANN201 (VecEnv signature)
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                last = info["terminal_observation"]
+                info["terminal_observation"] = self.encode({k: v[None] for k, v in last.items()})[0]
+        return self.encode(obs), rewards, dones, infos
+
+
+def encode_batch(encoder: DepthEncoder, images: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """concat(embedding, state) for a batch of HWC uint8 images and their states."""
+    with th.no_grad():
+        z = encoder.embed(to_nchw(th.as_tensor(images), channels_first=False)).numpy()
+    return np.concatenate([z, np.asarray(states, dtype=np.float32).reshape(len(z), -1)], axis=1)
+
+
+# --- Memory guard ------------------------------------------------------------------------
+
+
+def replay_buffer_bytes(
+    observation_space: spaces.Space,
+    action_space: spaces.Box,
+    buffer_size: int,
+    optimize_memory_usage: bool = False,
+) -> int:
+    """Bytes SB3's (Dict)ReplayBuffer allocates: observations and next observations (once when
+    optimize_memory_usage, which SB3 supports for Box observations only), float32 actions,
+    rewards, dones and timeouts."""
+    if isinstance(observation_space, spaces.Dict):
+        obs = sum(
+            int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in observation_space.values()
+        )
+        copies = 2
+    else:
+        obs = int(np.prod(observation_space.shape)) * np.dtype(observation_space.dtype).itemsize
+        copies = 1 if optimize_memory_usage else 2
+    other = (int(np.prod(action_space.shape)) + 3) * 4
+    return buffer_size * (copies * obs + other)
+
+
+def available_memory_bytes() -> int:
+    """MemAvailable of the machine (psutil when present, else /proc/meminfo)."""
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except ImportError:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+        raise RuntimeError("cannot read the available memory") from None
+
+
+def check_replay_buffer_fits(needed: int, fraction: float, available: int | None = None) -> None:
+    """MemoryError before allocation when the buffer exceeds `fraction` of the free memory."""
+    available = available_memory_bytes() if available is None else available
+    if needed > fraction * available:
+        raise MemoryError(
+            f"the replay buffer needs {needed / 2**30:.1f} GiB but only "
+            f"{available / 2**30:.1f} GiB "
+            f"are available (the limit is memory_fraction={fraction} of it); lower sac.buffer_size "
+            "or env.image_size in the profile"
+        )
+
+
+# --- Supervised encoder pre-training ------------------------------------------------------
+
+
+def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
+    """Coarse proximity grid: per cell, 1 - min(depth, depth_max) / depth_max (1 = touching).
+
+    depth: (N, H, W) metres; H and W are cropped to multiples of the grid.
+    """
+    n, h, w = depth.shape
+    rows, cols = grid
+    d = depth[:, : h - h % rows, : w - w % cols]
+    cells = d.reshape(n, rows, d.shape[1] // rows, cols, d.shape[2] // cols).min(axis=(2, 4))
+    return (1.0 - np.minimum(cells, depth_max) / depth_max).astype(np.float32)
+
+
+def tracking_action(state: np.ndarray) -> np.ndarray:
+    """The baseline's tracking cascade without avoidance (eq. 9-11 with dist_min > delta_2),
+    as an action in [-1, 1]^3."""
+    e_p, e_v, a = state[0:3], state[3:6], state[9:12]
+    v_ref_minus_v = -paper.K_P * e_p - e_v  # -K_p e_p + v_d - v
+    u = paper.K_A * (paper.K_V * v_ref_minus_v - a)
+    return np.clip(u / paper.J_MAX, -1.0, 1.0)
+
+
+def collect_depth_frames(profile: dict, n_frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
+
+    The behaviour flies the line with the tracking cascade plus an AR(1) jerk perturbation of a
+    random scale per episode, so frames cover the views SAC meets: on and off the line, tilted,
+    and close to the obstacles it eventually hits (which ends the episode; a new corridor follows).
+    """
+    pre = profile["pretrain"]
+    env = gym.make(profile["env"]["id"], **env_kwargs(profile, with_depth=True))
+    rng = np.random.default_rng(seed)
+    h, w = profile["env"]["image_size"]
+    images = np.empty((n_frames, h, w, 3), np.uint8)
+    targets = np.empty((n_frames, *pre["grid"]), np.float32)
+    i, episode = 0, 0
+    while i < n_frames:
+        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        sigma, noise = rng.uniform(*pre["noise_std"]), np.zeros(3)
+        rho = pre["noise_rho"]
+        for _ in range(pre["max_episode_steps"]):
+            images[i] = obs["image"]
+            targets[i] = depth_targets(obs["depth"][None], tuple(pre["grid"]), pre["depth_max"])[0]
+            i += 1
+            if i == n_frames:
+                break
+            noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
+            action = np.clip(tracking_action(obs["state"]) + noise, -1.0, 1.0).astype(np.float32)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        episode += 1
+    env.close()
+    return images, targets
+
+
+def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool = True) -> dict:
+    """Train a `DepthEncoder` on simulated frames and save it to `out_path` (+ a .json report).
+
+    Validation frames come from the last corridors flown (never seen in training). Returns the
+    report: frame counts, seconds, final train/val MSE and the val R^2 against the val mean.
+    """
+    profile = load_profile(profile)
+    pre = profile["pretrain"]
+    if pre is None:
+        raise ValueError(f"profile {profile['name']!r} has no 'pretrain' section")
+    th.manual_seed(pre["seed"])
+    t0 = time.time()
+    images, targets = collect_depth_frames(profile, pre["n_frames"], pre["seed"])
+    t_data = time.time() - t0
+    n_val = max(1, int(round(pre["val_fraction"] * len(images))))
+    x, y = th.as_tensor(images), th.as_tensor(targets)
+    x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
+
+    encoder = DepthEncoder(
+        tuple(profile["env"]["image_size"]),
+        grid=tuple(pre["grid"]),
+        channels=tuple(pre["channels"]),
+        kernels=tuple(pre["kernels"]),
+        strides=tuple(pre["strides"]),
+        embed_dim=pre["embed_dim"],
+    )
+    optimizer = th.optim.Adam(encoder.parameters(), lr=pre["learning_rate"])
+    generator = th.Generator().manual_seed(pre["seed"])
+    epochs = range(pre["epochs"])
+    if progress:
+        from tqdm.auto import tqdm
+
+        epochs = tqdm(epochs, desc="pretrain encoder", unit="epoch")
+    history = []
+    for _ in epochs:
+        encoder.train()
+        order = th.randperm(len(x_tr), generator=generator)
+        losses = []
+        for k in range(0, len(order), pre["batch_size"]):
+            idx = order[k : k + pre["batch_size"]]
+            loss = th.nn.functional.mse_loss(encoder(to_nchw(x_tr[idx], False)), y_tr[idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        val = _depth_mse(encoder, x_val, y_val)
+        history.append({"train_mse": float(np.mean(losses)), "val_mse": val})
+    val_var = float(((y_val - y_val.mean(0)) ** 2).mean())
+    report = {
+        "n_frames": len(images),
+        "n_val": n_val,
+        "data_seconds": round(t_data, 1),
+        "seconds": round(time.time() - t0, 1),
+        "train_mse": history[-1]["train_mse"],
+        "val_mse": history[-1]["val_mse"],
+        "val_r2": 1.0 - history[-1]["val_mse"] / max(val_var, 1e-12),
+        "history": history,
+    }
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_suffix(".pt.tmp")
+    save_depth_encoder(encoder.eval(), tmp, grid=pre["grid"], depth_max=pre["depth_max"])
+    os.replace(tmp, out_path)
+    _write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
+    return report
+
+
+def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:
+    encoder.eval()
+    total = 0.0
+    with th.no_grad():
+        for k in range(0, len(x), batch):
+            pred = encoder(to_nchw(x[k : k + batch], False))
+            total += float(((pred - y[k : k + batch]) ** 2).sum())
+    return total / y.numel()
+
+
+# --- Models ------------------------------------------------------------------------------
+
+
+def sac_kwargs(profile: dict) -> dict:
+    """SAC constructor arguments from the profile's `sac` section."""
+    s = profile["sac"]
+    return {
+        "learning_rate": s["learning_rate"],
+        "buffer_size": s["buffer_size"],
+        "batch_size": s["batch_size"],
+        "learning_starts": s["learning_starts"],
+        "train_freq": s["train_freq"],
+        "gradient_steps": s["gradient_steps"],
+        "gamma": s["gamma"],
+        "tau": s["tau"],
+        "ent_coef": s["ent_coef"],
+        "target_entropy": s["target_entropy"],
+        "optimize_memory_usage": s["optimize_memory_usage"],
+        **(
+            {"replay_buffer_kwargs": {"handle_timeout_termination": False}}
+            if s["optimize_memory_usage"]
+            else {}
+        ),
+    }
+
+
+def pixel_policy(profile: dict, portable: bool = False) -> tuple[type, dict]:
+    """(policy class, policy_kwargs) of the pixel policy. portable=True drops file paths (the
+    weights they name live in the saved model's state dict)."""
+    pol = profile["policy"]
+    name = pol["extractor"]
+    kwargs: dict[str, Any] = {
+        "net_arch": list(pol["net_arch"]),
+        "normalize_images": False,  # the extractors scale and normalise themselves
+        "features_extractor_class": EXTRACTORS[name],
+    }
+    if name == "pretrained":
+        pre = profile["pretrain"]
+        arch = {k: list(pre[k]) for k in ("grid", "channels", "kernels", "strides")}
+        kwargs["features_extractor_kwargs"] = {
+            "encoder_kwargs": {**arch, "embed_dim": pre["embed_dim"]}
+        }
+        kwargs["share_features_extractor"] = True
+        return SAC.policy_aliases["MultiInputPolicy"], kwargs
+    fx = dict(pol["extractor_kwargs"])
+    if portable and "weights_path" in fx:
+        fx["weights_path"] = None
+    elif fx.get("weights_path") and not Path(fx["weights_path"]).is_file():
+        print(
+            f"[train] no weights file at {fx['weights_path']}: random initialisation",
+            file=sys.stderr,
+        )
+        fx["weights_path"] = None
+    kwargs["features_extractor_kwargs"] = fx
+    if pol["encoder_driver"] == "separate":
+        kwargs["share_features_extractor"] = False
+        return SAC.policy_aliases["MultiInputPolicy"], kwargs
+    kwargs["encoder_driver"] = pol["encoder_driver"]
+    return SharedEncoderSACPolicy, kwargs
+
+
+class _SpacesEnv(gym.Env):
+    """An env that only has spaces: lets SB3 build a model without simulating anything."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN201
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):  # noqa: ANN001, ANN201
+        return self.observation_space.sample(), 0.0, True, False, {}
+
+
+def export_pixel_policy(
+    model: SAC, encoder: DepthEncoder, observation_space: spaces.Dict, profile: dict
+) -> SAC:
+    """An SB3 SAC model on {"image", "state"} equal to `model` (trained on encoded features).
+
+    The encoder becomes the frozen `PretrainedEncoderExtractor`; the actor, critic and target
+    heads and the entropy coefficient are copied. Deterministic actions of the two agree.
+    """
+    policy_class, kwargs = pixel_policy(profile)
+    dummy = _SpacesEnv(observation_space, model.action_space)
+    pixel = SAC(
+        policy_class, dummy, policy_kwargs=kwargs, buffer_size=1, learning_starts=0, device="cpu"
+    )
+    src, dst = model.policy, pixel.policy
+    for extractor in (
+        dst.actor.features_extractor,
+        dst.critic.features_extractor,
+        dst.critic_target.features_extractor,
+    ):
+        assert isinstance(extractor, PretrainedEncoderExtractor)
+        extractor.encoder.load_state_dict(encoder.state_dict())
+    for name in ("latent_pi", "mu", "log_std"):
+        getattr(dst.actor, name).load_state_dict(getattr(src.actor, name).state_dict())
+    for a, b in ((dst.critic, src.critic), (dst.critic_target, src.critic_target)):
+        for q_dst, q_src in zip(a.q_networks, b.q_networks, strict=True):
+            q_dst.load_state_dict(q_src.state_dict())
+    if model.log_ent_coef is not None and pixel.log_ent_coef is not None:
+        pixel.log_ent_coef.data.copy_(model.log_ent_coef.data)
+    pixel.num_timesteps = model.num_timesteps
+    return pixel
+
+
+# --- Callbacks ---------------------------------------------------------------------------
+
+
+class Controller:
+    """obs dict -> deterministic action, for either kind of trained model."""
+
+    def __init__(self, model: SAC, encoder: DepthEncoder | None = None) -> None:
+        self.model, self.encoder = model, encoder
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.encoder is not None:
+            obs = encode_batch(self.encoder, obs["image"][None], obs["state"][None])[0]
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
+    """One deterministic episode: success (no collision, no deviation), steps, return."""
+    obs, info = env.reset(seed=seed)
+    ret, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(controller(obs))
+        ret, steps, done = ret + float(reward), steps + 1, terminated or truncated
+    success = not (info.get("collision", False) or info.get("deviation_exceeded", False))
+    return {
+        "success": bool(success),
+        "steps": steps,
+        "return": ret,
+        "collision": bool(info.get("collision", False)),
+    }
+
+
+class HeldOutEval(BaseCallback):
+    """Every `freq` steps: one episode per held-out corridor; log, append to eval.csv, keep best."""
+
+    def __init__(self, profile: dict, out_dir: Path, encoder: DepthEncoder | None) -> None:
+        super().__init__()
+        self.freq, self.out_dir, self.encoder = profile["eval"]["freq"], out_dir, encoder
+        self.profile = profile
+        self.envs: list[gym.Env] | None = None
+        self.next_eval = 0
+
+    def _on_training_start(self) -> None:
+        ev = self.profile["eval"]
+        if self.envs is None:
+            if self.profile["env"]["id"] == MAVCA_ENV:
+                worlds = held_out_worlds(ev["n_worlds"], ev["first_seed"])
+            else:  # another env (tests): its own default instance, reset with the eval seeds
+                worlds = [None] * ev["n_worlds"]
+            self.envs = [
+                gym.make(
+                    self.profile["env"]["id"],
+                    **env_kwargs(self.profile, eval_noise=ev["eval_noise"], world=w),
+                )
+                for w in worlds
+            ]
+        self.next_eval = (self.num_timesteps // self.freq + 1) * self.freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_eval:
+            self.evaluate()
+            self.next_eval += self.freq
+        return True
+
+    def evaluate(self) -> dict:
+        controller = Controller(self.model, self.encoder)
+        first = self.profile["eval"]["first_seed"]
+        runs = [run_episode(env, controller, seed=first + k) for k, env in enumerate(self.envs)]
+        row = {
+            "step": self.num_timesteps,
+            "time": round(time.time(), 1),
+            "success_rate": float(np.mean([r["success"] for r in runs])),
+            "collision_rate": float(np.mean([r["collision"] for r in runs])),
+            "mean_steps": float(np.mean([r["steps"] for r in runs])),
+            "mean_return": float(np.mean([r["return"] for r in runs])),
+        }
+        for key in ("success_rate", "collision_rate", "mean_steps", "mean_return"):
+            self.logger.record(f"eval/{key}", row[key])
+        rows = read_eval_csv(self.out_dir / "eval.csv")
+        if not rows or row["success_rate"] >= max(r["success_rate"] for r in rows):
+            _save_atomic(self.model, self.out_dir / "checkpoints" / "best_model.zip")
+        _write_eval_csv(self.out_dir / "eval.csv", [*rows, row])
+        return row
+
+    def _on_training_end(self) -> None:
+        for env in self.envs or []:
+            env.close()
+        self.envs = None
+
+
+class AtomicCheckpoint(BaseCallback):
+    """Every `freq` steps (and at the end): model + replay buffer, then `latest.json` points at
+    them. Each file is written to a temporary name and renamed, so a crash never leaves a
+    half-written checkpoint behind `latest.json`."""
+
+    def __init__(self, ckpt_dir: Path, freq: int) -> None:
+        super().__init__()
+        self.ckpt_dir, self.freq = ckpt_dir, freq
+        self.next_save = 0
+
+    def _on_training_start(self) -> None:
+        self.next_save = (self.num_timesteps // self.freq + 1) * self.freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_save:
+            save_checkpoint(self.model, self.ckpt_dir)
+            self.next_save += self.freq
+        return True
+
+
+def save_checkpoint(model: SAC, ckpt_dir: Path) -> Path:
+    """Write model_<step>.zip and buffer_<step>.pkl, point latest.json at them, drop older ones."""
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    step = model.num_timesteps
+    model_path, buffer_path = ckpt_dir / f"model_{step}.zip", ckpt_dir / f"buffer_{step}.pkl"
+    _save_atomic(model, model_path)
+    tmp = buffer_path.with_suffix(".pkl.tmp")
+    model.save_replay_buffer(tmp)
+    os.replace(tmp, buffer_path)
+    _write_atomic(
+        ckpt_dir / "latest.json",
+        json.dumps({"step": step, "model": model_path.name, "buffer": buffer_path.name}),
+    )
+    for old in list(ckpt_dir.glob("model_*.zip")) + list(ckpt_dir.glob("buffer_*.pkl")):
+        if old not in (model_path, buffer_path):
+            old.unlink()
+    return model_path
+
+
+def latest_checkpoint(ckpt_dir: Path) -> dict | None:
+    """The content of latest.json (step, model, buffer) or None."""
+    latest = ckpt_dir / "latest.json"
+    return json.loads(latest.read_text()) if latest.is_file() else None
+
+
+class TqdmProgress(BaseCallback):
+    """A tqdm bar over the profile's total steps (SB3's own bar needs `rich`)."""
+
+    def __init__(self, total: int) -> None:
+        super().__init__()
+        self.total, self.bar = total, None
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(
+            total=self.total, initial=self.num_timesteps, unit="step", desc="SAC", smoothing=0.05
+        )
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.num_timesteps - self.bar.n)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+# --- Training ----------------------------------------------------------------------------
+
+
+def train(
+    profile: str | Path | dict,
+    out_dir: str | Path,
+    resume: bool = False,
+    seed: int | None = None,
+    total_steps: int | None = None,
+    progress_bar: bool = True,
+) -> Path:
+    """Train SAC as the profile says; return the path of the deployable policy (policy.zip).
+
+    resume=True continues from out_dir/checkpoints (model, replay buffer and step count) up to
+    the profile's total_steps; without a checkpoint it starts afresh. `seed` and `total_steps`
+    override the profile's values.
+    """
+    profile = load_profile(profile)
+    if seed is not None:
+        profile["seed"] = int(seed)
+    if total_steps is not None:
+        _positive(int(total_steps), "total_steps")
+        profile["total_steps"] = int(total_steps)
+    out_dir = Path(out_dir)
+    ckpt_dir = out_dir / "checkpoints"
+    latest = latest_checkpoint(ckpt_dir) if resume else None
+    if not resume and latest_checkpoint(ckpt_dir) is not None:
+        raise ValueError(
+            f"{out_dir} already holds a training run; pass resume=True or use another out_dir"
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile, sort_keys=False))
+    th.set_num_threads(profile["torch_threads"])
+
+    venv = make_vec_env(profile)
+    image_space = venv.observation_space
+    pretrained = profile["policy"]["extractor"] == "pretrained"
+    if latest is None:  # before anything big is allocated or computed
+        space = image_space
+        if pretrained:
+            dim = profile["pretrain"]["embed_dim"] + image_space["state"].shape[0]
+            space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        s = profile["sac"]
+        needed = replay_buffer_bytes(
+            space, venv.action_space, s["buffer_size"], s["optimize_memory_usage"]
+        )
+        check_replay_buffer_fits(needed, profile["memory_fraction"])
+
+    encoder = None
+    if pretrained:
+        encoder_path = out_dir / "encoder.pt"
+        if not encoder_path.is_file():
+            pretrain_encoder(profile, encoder_path, progress=progress_bar)
+        encoder = load_depth_encoder(encoder_path)
+        venv = EncodeObservations(venv, encoder)
+    if latest is not None:
+        model = SAC.load(ckpt_dir / latest["model"], env=venv, device="cpu")
+        model.load_replay_buffer(ckpt_dir / latest["buffer"])
+    else:
+        model = _new_model(profile, venv)
+    model.set_logger(
+        configure(str(out_dir / "logs" / f"from_{model.num_timesteps}"), ["csv", "tensorboard"])
+    )
+
+    callbacks = [
+        AtomicCheckpoint(ckpt_dir, profile["checkpoint_freq"]),
+        HeldOutEval(profile, out_dir, encoder),
+    ]
+    if progress_bar:
+        callbacks.append(TqdmProgress(profile["total_steps"]))
+    remaining = profile["total_steps"] - model.num_timesteps
+    if remaining > 0:
+        model.learn(
+            remaining, callback=CallbackList(callbacks), reset_num_timesteps=False, log_interval=1
+        )
+        save_checkpoint(model, ckpt_dir)
+    venv.close()
+
+    best = ckpt_dir / "best_model.zip"
+    finals = [(model, out_dir / "policy.zip")]
+    if best.is_file():
+        finals.append((SAC.load(best, device="cpu"), out_dir / "best_policy.zip"))
+    for trained, path in finals:
+        deployable = trained
+        if encoder is not None:
+            deployable = export_pixel_policy(trained, encoder, image_space, profile)
+        _save_atomic(deployable, path)
+    return out_dir / "policy.zip"
+
+
+def _new_model(profile: dict, venv: VecEnv) -> SAC:
+    if profile["policy"]["extractor"] == "pretrained":
+        policy, kwargs = "MlpPolicy", {"net_arch": list(profile["policy"]["net_arch"])}
+    else:
+        policy, kwargs = pixel_policy(profile)
+    model = SAC(
+        policy,
+        venv,
+        policy_kwargs=kwargs,
+        seed=profile["seed"],
+        device="cpu",
+        verbose=0,
+        **sac_kwargs(profile),
+    )
+    if "features_extractor_kwargs" in kwargs:  # weights now live in the state dict: save no paths
+        model.policy_kwargs = pixel_policy(profile, portable=True)[1]
+    return model
+
+
+# --- Small file helpers -------------------------------------------------------------------
+
+
+def _save_atomic(model: SAC, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    _write_atomic(path, buffer.getvalue())
+
+
+def _write_atomic(path: Path, data: str | bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+EVAL_COLUMNS = ("step", "time", "success_rate", "collision_rate", "mean_steps", "mean_return")
+
+
+def read_eval_csv(path: Path) -> list[dict]:
+    """Rows of eval.csv as dicts of floats (empty when absent)."""
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _write_eval_csv(path: Path, rows: list[dict]) -> None:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EVAL_COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    _write_atomic(path, text.getvalue())
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Train the SAC controller from a profile.")
+    parser.add_argument(
+        "--profile", default="cpu", help=f"one of {', '.join(PROFILE_NAMES)} or a .yaml path"
+    )
+    parser.add_argument(
+        "--out", required=True, help="output folder (checkpoints, logs, policy.zip)"
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the latest checkpoint in --out"
+    )
+    parser.add_argument("--seed", type=int, default=None, help="override the profile's seed")
+    parser.add_argument(
+        "--total-steps", type=int, default=None, help="override the profile's total_steps"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        load_profile(args.profile)
+    except ValueError as err:
+        parser.error(str(err))
+    path = train(
+        args.profile, args.out, args.resume, args.seed, args.total_steps, not args.no_progress
+    )
+    print(f"policy saved to {path}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

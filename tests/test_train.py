@@ -1,0 +1,300 @@
+"""Training: profiles, the memory guard, encoder pre-training, end-to-end runs on a fake env of
+the Teleop spaces, the pixel-policy export and exact resume."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC
+
+from mavca import train as T
+from mavca.policy import DepthEncoder, PretrainedEncoderExtractor, ResNet34Extractor
+
+th.set_num_threads(1)
+FAKE_ID = "mavca-test/FakeTeleop-v0"
+
+
+class FakeTeleopEnv(gym.Env):
+    """The Teleop spaces and kwargs, cheap dynamics: the state is a point that drifts; the image
+    shows a bright column whose depth is its distance. 25-step episodes; |e_p| > 3 fails."""
+
+    def __init__(
+        self,
+        scenario="train",
+        v_d=2.0,
+        image_size=(36, 64),
+        with_depth=False,
+        eval_noise=True,
+        world=None,
+    ):
+        h, w = image_size
+        obs = {
+            "image": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "state": spaces.Box(-np.inf, np.inf, (12,), np.float32),
+        }
+        if with_depth:
+            obs["depth"] = spaces.Box(0.0, 60.0, (h, w), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.with_depth, self.size = with_depth, (h, w)
+
+    def _obs(self):
+        h, w = self.size
+        col = int(self.column) % w  # the column drawn at reset
+        depth = np.full((h, w), 20.0, np.float32)
+        depth[:, col] = self.distance
+        image = np.zeros((h, w, 3), np.uint8)
+        image[:, col] = int(255 * (1 - self.distance / 20))
+        state = np.zeros(12, np.float32)
+        state[:3] = self.p
+        obs = {"image": image, "state": state}
+        if self.with_depth:
+            obs["depth"] = depth
+        return obs
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.p = 0, self.np_random.normal(0, 0.5, 3)
+        self.column, self.distance = self.np_random.integers(0, self.size[1]), self.np_random.uniform(1, 20)
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        self.p = self.p + 0.3 * np.asarray(action) + self.np_random.normal(0, 0.05, 3)
+        self.distance = max(0.5, self.distance - 1.0)
+        failed = bool(np.linalg.norm(self.p) > 3.0)
+        reward = -25.0 if failed else 1.0 - float(np.linalg.norm(self.p)) / 3
+        info = {"collision": False, "deviation_exceeded": failed}
+        return self._obs(), reward, failed, (not failed) and self.t >= 25, info
+
+
+gym.register(FAKE_ID, entry_point=FakeTeleopEnv)
+
+
+def fake(profile: str, **changes) -> dict:
+    """A named profile pointed at the fake env, at toy sizes."""
+    p = T.load_profile(profile)
+    p["env"].update(id=FAKE_ID, image_size=[36, 64], n_envs=1, vec_env="dummy")
+    p["eval"].update(freq=100, n_worlds=2)
+    p["checkpoint_freq"] = 100
+    for section, values in changes.items():
+        if isinstance(values, dict):
+            p[section].update(values)
+        else:
+            p[section] = values
+    return p
+
+
+# --- Profiles ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", T.PROFILE_NAMES)
+def test_shipped_profiles_are_valid(name):
+    p = T.load_profile(name)
+    assert p["name"] == name
+    assert p["policy"]["net_arch"] == [256, 128, 64]
+    assert p["env"]["v_d"] == 2.0
+
+
+def test_paper_profile_is_the_paper():
+    p = T.load_profile("paper")
+    assert p["policy"]["extractor"] == "resnet34"
+    assert p["env"]["image_size"] == [144, 256]
+    assert p["sac"]["batch_size"] == 256 and p["total_steps"] == 1_000_000
+
+
+def test_unknown_profile_names_the_valid_ones():
+    with pytest.raises(ValueError, match="smoke, cpu, paper"):
+        T.load_profile("gpu")
+
+
+def test_profile_key_errors():
+    p = T.load_profile("smoke")
+    del p["sac"]["batch_size"]
+    with pytest.raises(ValueError, match=r"sac: missing keys \['batch_size'\]"):
+        T.load_profile(p)
+    p = T.load_profile("smoke")
+    p["sac"]["batchsize"] = 3
+    with pytest.raises(ValueError, match=r"unknown keys \['batchsize'\]"):
+        T.load_profile(p)
+    p = T.load_profile("smoke")
+    p["sac"]["batch_size"] = "big"
+    with pytest.raises(ValueError, match="sac.batch_size must be int"):
+        T.load_profile(p)
+    p = T.load_profile("smoke")
+    p["policy"]["extractor"] = "vgg"
+    with pytest.raises(ValueError, match="valid: resnet34, compact, pretrained"):
+        T.load_profile(p)
+    p = T.load_profile("smoke")
+    p["pretrain"] = None
+    with pytest.raises(ValueError, match="pretrain"):
+        T.load_profile(p)
+
+
+# --- Memory guard ------------------------------------------------------------------------
+
+
+def test_replay_buffer_bytes_closed_form():
+    obs = FakeTeleopEnv(image_size=(36, 64)).observation_space
+    act = spaces.Box(-1, 1, (3,), np.float32)
+    per_obs = 36 * 64 * 3 + 12 * 4
+    assert T.replay_buffer_bytes(obs, act, 1000) == 1000 * (2 * per_obs + 6 * 4)
+    flat = spaces.Box(-np.inf, np.inf, (76,), np.float32)
+    assert T.replay_buffer_bytes(flat, act, 10, optimize_memory_usage=True) == 10 * (76 * 4 + 24)
+
+
+def test_memory_guard_raises_and_paper_buffer_fits_128_gb():
+    with pytest.raises(MemoryError, match="lower sac.buffer_size"):
+        T.check_replay_buffer_fits(2 * 2**30, fraction=0.5, available=3 * 2**30)
+    T.check_replay_buffer_fits(1 * 2**30, fraction=0.5, available=3 * 2**30)
+    p = T.load_profile("paper")
+    obs = FakeTeleopEnv(image_size=tuple(p["env"]["image_size"])).observation_space
+    needed = T.replay_buffer_bytes(obs, spaces.Box(-1, 1, (3,)), p["sac"]["buffer_size"])
+    T.check_replay_buffer_fits(needed, p["memory_fraction"], available=128 * 10**9)
+
+
+def test_train_stops_before_allocating_a_too_large_buffer(tmp_path):
+    p = fake("smoke", sac={"buffer_size": 10**12})
+    with pytest.raises(MemoryError):
+        T.train(p, tmp_path / "run", progress_bar=False)
+
+
+# --- Pre-training ------------------------------------------------------------------------
+
+
+def test_depth_targets_closed_form():
+    depth = np.full((1, 4, 6), 30.0)
+    depth[0, 0, 0] = 5.0  # cell (0, 0) of a 2 x 3 grid
+    depth[0, 3, 5] = 0.0  # cell (1, 2)
+    target = T.depth_targets(depth, (2, 3), depth_max=20.0)
+    np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
+
+
+def test_tracking_action_from_hover_accelerates_along_x():
+    state = np.zeros(12, np.float32)
+    state[3] = -2.0  # e_v = v - v_d at rest
+    np.testing.assert_allclose(T.tracking_action(state), [1.0, 0.0, 0.0])
+    state = np.zeros(12, np.float32)
+    state[1] = 1.0  # 1 m to the left of the line, moving at v_d
+    np.testing.assert_allclose(T.tracking_action(state), [0.0, -0.15, 0.0])
+
+
+def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
+    p = fake(
+        "smoke",
+        pretrain={
+            "n_frames": 600,
+            "epochs": 30,
+            "grid": [1, 8],
+            "embed_dim": 16,
+            "channels": [8, 16],
+            "kernels": [3, 3],
+            "strides": [2, 2],
+        },
+    )
+    report = T.pretrain_encoder(p, tmp_path / "enc.pt", progress=False)
+    assert report["n_frames"] == 600 and report["n_val"] == 120
+    assert report["val_r2"] > 0.3
+    assert json.loads((tmp_path / "enc.json").read_text())["val_mse"] == report["val_mse"]
+
+
+# --- End to end --------------------------------------------------------------------------
+
+
+def test_smoke_profile_end_to_end_and_export(tmp_path):
+    p = fake("smoke", total_steps=250)
+    path = T.train(p, tmp_path / "run", progress_bar=False)
+    run = tmp_path / "run"
+    for name in (
+        "policy.zip",
+        "best_policy.zip",
+        "encoder.pt",
+        "encoder.json",
+        "eval.csv",
+        "profile.yaml",
+    ):
+        assert (run / name).is_file(), name
+    assert [int(r["step"]) for r in T.read_eval_csv(run / "eval.csv")] == [100, 200]
+    assert list((run / "logs" / "from_0").glob("progress.csv"))
+    pixel = SAC.load(path)
+    assert pixel.num_timesteps == 250
+    assert isinstance(pixel.policy.actor.features_extractor, PretrainedEncoderExtractor)
+    # the exported policy acts like the feature-space model it came from
+    features = SAC.load(run / "checkpoints" / f"model_{250}.zip")
+    encoder = T.load_depth_encoder(run / "encoder.pt")
+    env = FakeTeleopEnv()
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        a = pixel.predict(obs, deterministic=True)[0]
+        b = T.Controller(features, encoder)(obs)
+        np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_resume_continues_with_the_same_step_count_and_buffer(tmp_path):
+    p = fake("smoke", total_steps=200)
+    run = tmp_path / "run"
+    T.train(p, run, progress_bar=False)
+    assert T.latest_checkpoint(run / "checkpoints")["step"] == 200
+    with pytest.raises(ValueError, match="resume=True"):
+        T.train(p, run, progress_bar=False)
+    T.train(p, run, resume=True, total_steps=300, progress_bar=False)
+    latest = T.latest_checkpoint(run / "checkpoints")
+    assert latest["step"] == 300
+    model = SAC.load(run / "checkpoints" / latest["model"])
+    model.load_replay_buffer(run / "checkpoints" / latest["buffer"])
+    assert model.num_timesteps == 300 and model.replay_buffer.size() == 300  # 200 kept + 100 new
+    assert (run / "logs" / "from_200" / "progress.csv").is_file()
+    assert [int(r["step"]) for r in T.read_eval_csv(run / "eval.csv")] == [100, 200, 300]
+
+
+def test_compact_pixel_sac_on_fake_env(tmp_path):
+    p = fake(
+        "cpu",
+        total_steps=120,
+        policy={
+            "extractor": "compact",
+            "extractor_kwargs": {
+                "channels": [4, 8],
+                "kernels": [3, 3],
+                "strides": [2, 2],
+                "features": 16,
+            },
+        },
+        pretrain=None,
+        sac={"buffer_size": 200, "batch_size": 8, "learning_starts": 50},
+    )
+    model = SAC.load(T.train(p, tmp_path / "run", progress_bar=False))
+    assert model.num_timesteps == 120 and model.policy.encoder_driver == "critic"
+
+
+def test_paper_profile_runs_a_few_steps_at_tiny_size(tmp_path):
+    p = T.load_profile("paper")
+    p["env"].update(id=FAKE_ID, image_size=[32, 32])
+    p["sac"].update(buffer_size=100, batch_size=4, learning_starts=20)
+    p["eval"].update(freq=10**6, n_worlds=1)
+    p["checkpoint_freq"] = 10**6
+    model = SAC.load(T.train(p, tmp_path / "run", total_steps=24, progress_bar=False))
+    assert model.num_timesteps == 24
+    extractor = model.policy.actor.features_extractor
+    assert isinstance(extractor, ResNet34Extractor) and extractor.features_dim == 524
+    assert model.policy_kwargs["features_extractor_kwargs"].get("weights_path") is None
+
+
+def test_encode_observations_wrapper_shapes():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    encoder = DepthEncoder(
+        (36, 64), grid=(1, 8), channels=(4,), kernels=(3,), strides=(2,), embed_dim=8
+    )
+    venv = T.EncodeObservations(DummyVecEnv([FakeTeleopEnv, FakeTeleopEnv]), encoder)
+    assert venv.observation_space.shape == (20,)
+    obs = venv.reset()
+    assert obs.shape == (2, 20) and obs.dtype == np.float32
+    for _ in range(30):  # through an episode end: the terminal observation is encoded too
+        obs, _, dones, infos = venv.step(np.zeros((2, 3), np.float32))
+        for done, info in zip(dones, infos, strict=True):
+            if done:
+                assert info["terminal_observation"].shape == (20,)
