@@ -29,8 +29,11 @@ def voxelise(points: np.ndarray, voxel: float = paper.APF_VOXEL) -> np.ndarray:
     pts = np.asarray(points, float).reshape(-1, 3)
     if len(pts) == 0:
         return np.empty((0, 3))
-    keys = np.unique(np.floor(pts / voxel).astype(np.int64), axis=0)
-    return (keys + 0.5) * voxel
+    keys = np.floor(pts / voxel).astype(np.int64)
+    lo = keys.min(axis=0)
+    span = keys.max(axis=0) - lo + 1
+    flat = np.unique(np.ravel_multi_index((keys - lo).T, span))  # 1-D unique: much faster
+    return (np.stack(np.unravel_index(flat, span), axis=1) + lo + 0.5) * voxel
 
 
 def depth_to_voxels(
