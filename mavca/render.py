@@ -1,0 +1,506 @@
+"""World -> pybullet scene; camera pose -> RGB frame (+ ground-truth depth), on the CPU.
+
+Each `Renderer` owns one pybullet DIRECT client and draws with TinyRenderer (no GPU, no
+shadows). The scene is built from `World.primitives` only: every primitive becomes a small
+textured triangle mesh, and the meshes of one material are merged into one body, so a world of
+a few hundred primitives is a dozen bodies.
+
+Why meshes written as OBJ files, and not pybullet's GEOM_BOX or in-memory vertex lists:
+- GEOM_BOX maps a texture once onto each face whatever its size, so a 200 m wall and a 0.4 m
+  chair leg would show the same pattern; our meshes carry UVs in metres (`TEXTURE_TILE_M`).
+- `createVisualShape(vertices=...)` leaks a reference to every vertex it is given (pybullet
+  3.2.7: ~5 MB per 400-box world), and a training run builds a new world every episode. An OBJ
+  file has no Python objects to leak; file caching is switched off so a rewritten file is re-read.
+- `resetSimulation` is the only call that frees visual shapes; it also drops textures, so they
+  are reloaded (from the PNG cache of `mavca.worlds.materials`) at each `load_world`.
+
+Camera conventions (SPEC §3): the camera sits at the MAV centre and looks along body x with
+body z up, so it tilts with roll and pitch; `body_fixed=False` keeps only the yaw (a level
+gimbal). `fov_deg` is the horizontal field of view; pixels are square. Depth is metres along
+the optical axis (z-depth), `far` where a ray hits nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from mavca import paper
+from mavca.worlds.primitives import Primitive, World
+
+TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a ~5 m panel
+FACET_M = 0.25  # target facet width around cylinders and spheres [m] ...
+MIN_FACETS, MAX_FACETS = 8, 24  # ... within these bounds (render cost grows with triangles)
+CHUNK_M = 10.0  # primitives are merged into bodies per material and 10 m x 10 m cell (culling)
+# Lambert light from behind, above and left of a MAV flying +x (unit vector towards the light):
+# tops, faces towards the camera, left- and right-facing sides get distinct shades.
+LIGHT_DIRECTION = tuple(np.array([-0.45, 0.25, 1.0]) / np.linalg.norm([-0.45, 0.25, 1.0]))
+LIGHT_AMBIENT, LIGHT_DIFFUSE, LIGHT_SPECULAR = 0.45, 0.55, 0.02
+SKY_RGB = (160, 200, 240)  # outdoor background (open sky)
+INDOOR_BACKGROUND_RGB = (50, 50, 55)  # indoor background: what lies beyond the far plane
+VIEW_NEAR, VIEW_FAR = 0.1, 1000.0  # clipping planes of third-person views [m]
+FALLBACK_RGB = (0.6, 0.6, 0.6)  # flat colour when the materials module is unavailable
+
+
+# --- Camera geometry ------------------------------------------------------------------------
+
+
+def vertical_fov_deg(image_size: tuple[int, int], fov_deg: float) -> float:
+    """Vertical field of view of an (H, W) image with horizontal FoV fov_deg (square pixels)."""
+    h, w = image_size
+    return math.degrees(2.0 * math.atan(math.tan(math.radians(fov_deg) / 2.0) * h / w))
+
+
+def camera_intrinsics(
+    image_size: tuple[int, int], fov_deg: float
+) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) in pixels of an (H, W) image with horizontal FoV fov_deg.
+
+    Pixel (row v, column u) covers [u, u+1) x [v, v+1); a camera-frame point (forward x, left y,
+    up z) lands at u = cx - fx * y / x, v = cy - fy * z / x.
+    """
+    h, w = _check_image_size(image_size)
+    if not 0.0 < fov_deg < 180.0:
+        raise ValueError(f"fov_deg must be in (0, 180), got {fov_deg}")
+    fx = (w / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+    return fx, fx, w / 2.0, h / 2.0
+
+
+def camera_frame(
+    position: np.ndarray, rotation: np.ndarray, body_fixed: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera eye, forward and up unit vectors in the inertial frame.
+
+    rotation is R (body -> inertial). Body-fixed: forward = body x, up = body z. Level gimbal:
+    forward = the horizontal heading of body x, up = inertial z.
+    """
+    eye = np.asarray(position, dtype=float).reshape(3)
+    r = np.asarray(rotation, dtype=float).reshape(3, 3)
+    if body_fixed:
+        forward, up = r[:, 0], r[:, 2]
+    else:
+        yaw = math.atan2(r[1, 0], r[0, 0])
+        forward, up = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([0.0, 0.0, 1.0])
+    return eye, forward / np.linalg.norm(forward), up / np.linalg.norm(up)
+
+
+def backproject(
+    depth: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    fov_deg: float,
+    body_fixed: bool = True,
+    max_depth: float | None = None,
+) -> np.ndarray:
+    """Inertial points (N, 3) seen by the pixels of a z-depth image.
+
+    Pixels at or beyond max_depth (default: 0.999 * the camera's far plane) are dropped; so are
+    non-finite or non-positive depths.
+    """
+    d = np.asarray(depth, dtype=float)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be a 2-D (H, W) array, got shape {d.shape}")
+    fx, fy, cx, cy = camera_intrinsics(d.shape, fov_deg)
+    limit = 0.999 * paper.CAMERA_FAR if max_depth is None else max_depth
+    rows, cols = np.nonzero(np.isfinite(d) & (d > 0.0) & (d < limit))
+    z = d[rows, cols]
+    # camera frame: forward, left, up; pixel centres at +0.5
+    left = -(cols + 0.5 - cx) / fx * z
+    up = -(rows + 0.5 - cy) / fy * z
+    eye, f, u = camera_frame(position, rotation, body_fixed)
+    basis = np.stack([f, np.cross(u, f), u], axis=1)  # columns: forward, left, up
+    return eye + np.stack([z, left, up], axis=1) @ basis.T
+
+
+def projection_matrix(
+    image_size: tuple[int, int], fov_deg: float, near: float, far: float
+) -> list[float]:
+    """OpenGL projection (column-major, pybullet's layout) for an (H, W) image, horizontal FoV.
+
+    TinyRenderer samples pixel (row v, column u) at (u, v + 1) instead of the pixel centre
+    (u + 0.5, v + 0.5); shifting the image by half a pixel left and down makes every pixel see
+    along the ray of its centre, the convention of `camera_intrinsics` and `backproject`.
+    """
+    h, w = image_size
+    m = list(
+        pybullet.computeProjectionMatrixFOV(vertical_fov_deg(image_size, fov_deg), w / h, near, far)
+    )
+    m[8] += 1.0 / w  # x_ndc -= 1 / W  (entry row 0, column 2)
+    m[9] += 1.0 / h  # y_ndc -= 1 / H  (entry row 1, column 2)
+    return m
+
+
+def linearise_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """OpenGL depth buffer values in [0, 1] -> z-depth in metres (1 -> far)."""
+    b = np.asarray(buffer, dtype=np.float64)
+    return (far * near / (far - (far - near) * b)).astype(np.float32)
+
+
+def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in image_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"image_size must be (H, W) positive ints, got {image_size!r}") from None
+    if h <= 0 or w <= 0 or (h, w) != tuple(image_size):
+        raise ValueError(f"image_size must be (H, W) positive ints, got {image_size!r}")
+    return h, w
+
+
+# --- Meshes: one primitive -> vertices, normals, UVs (texture repeats), triangles -------------
+
+
+def _repeats(length: float, tile: float) -> float:
+    """Texture repeats over a face edge: true scale below one tile, else a whole number so that
+    the periodic texture joins seamlessly across neighbouring panels."""
+    n = length / tile
+    return n if n < 1.0 else float(round(n))
+
+
+def _facets(radius: float) -> int:
+    """Facets around a circle of this radius: about FACET_M wide, within the bounds."""
+    return int(np.clip(math.ceil(2.0 * math.pi * radius / FACET_M), MIN_FACETS, MAX_FACETS))
+
+
+def _box_mesh(half: np.ndarray, tile: float) -> tuple[np.ndarray, ...]:
+    verts, normals, uvs, tris = [], [], [], []
+    for axis in range(3):
+        b, c = (axis + 1) % 3, (axis + 2) % 3  # tangents; for the z faces (x, y)
+        rb, rc = _repeats(2 * half[b], tile), _repeats(2 * half[c], tile)
+        for sign in (-1.0, 1.0):
+            base = len(verts)
+            for sb, sc in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                q = np.zeros(3)
+                q[axis], q[b], q[c] = sign * half[axis], sb * half[b], sc * half[c]
+                verts.append(q)
+                uvs.append(((sb + 1) / 2 * rb, (sc + 1) / 2 * rc))
+            n = np.zeros(3)
+            n[axis] = sign
+            normals += [n] * 4
+            tris += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
+    return np.array(verts), np.array(normals), np.array(uvs), np.array(tris)
+
+
+def _cylinder_mesh(radius: float, half_height: float, tile: float) -> tuple[np.ndarray, ...]:
+    n = _facets(radius)
+    theta = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    ring = np.stack([np.cos(theta), np.sin(theta), np.zeros(n + 1)], axis=1)
+    ru, rv = _repeats(2 * np.pi * radius, tile), _repeats(2 * half_height, tile)
+    k = np.arange(n)
+    # side: bottom ring 0..n, top ring n+1..2n+1
+    side_v = np.concatenate(
+        [ring * radius - [0, 0, half_height], ring * radius + [0, 0, half_height]]
+    )
+    side_n = np.concatenate([ring, ring])
+    u = theta / (2 * np.pi) * ru
+    side_uv = np.concatenate(
+        [np.stack([u, np.zeros(n + 1)], 1), np.stack([u, np.full(n + 1, rv)], 1)]
+    )
+    top = k + n + 1
+    side_t = np.concatenate([np.stack([k, k + 1, top + 1], 1), np.stack([k, top + 1, top], 1)])
+    parts = [(side_v, side_n, side_uv, side_t)]
+    rd = _repeats(2 * radius, tile)
+    for sign in (-1.0, 1.0):  # caps: a fan around the centre
+        cap_v = np.concatenate([[[0.0, 0.0, sign * half_height]], ring[:n] * radius])
+        cap_v[1:, 2] = sign * half_height
+        cap_n = np.tile([0.0, 0.0, sign], (n + 1, 1))
+        cap_uv = (cap_v[:, :2] / radius + 1.0) / 2.0 * rd
+        cap_t = np.stack([np.zeros(n, int), 1 + k, 1 + (k + 1) % n], 1)
+        parts.append((cap_v, cap_n, cap_uv, cap_t))
+    return _concat(parts)
+
+
+def _sphere_mesh(radius: float, tile: float) -> tuple[np.ndarray, ...]:
+    n = _facets(radius)
+    m = n // 2
+    phi = np.linspace(0.0, np.pi, m + 1)[:, None]  # polar angle from +z
+    theta = np.linspace(0.0, 2.0 * np.pi, n + 1)[None, :]
+    unit = np.stack(np.broadcast_arrays(np.sin(phi) * np.cos(theta), np.sin(phi) * np.sin(theta),
+                                        np.cos(phi)), axis=-1).reshape(-1, 3)  # fmt: skip
+    uv = np.stack(np.broadcast_arrays(theta / (2 * np.pi) * _repeats(2 * np.pi * radius, tile),
+                                      (1 - phi / np.pi) * _repeats(np.pi * radius, tile)),
+                  axis=-1).reshape(-1, 2)  # fmt: skip
+    i, j = np.mgrid[0:m, 0:n]
+    a, b = (i * (n + 1) + j).ravel(), ((i + 1) * (n + 1) + j).ravel()
+    tris = np.concatenate([np.stack([a, b, b + 1], 1), np.stack([a, b + 1, a + 1], 1)])
+    return unit * radius, unit, uv, tris
+
+
+def _concat(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        np.concatenate([p[2] for p in parts]),
+        np.concatenate([p[3] + o for p, o in zip(parts, offsets, strict=True)]),
+    )
+
+
+def primitive_mesh(prim: Primitive, tile: float = TEXTURE_TILE_M) -> tuple[np.ndarray, ...]:
+    """Inertial-frame mesh of a primitive: vertices (V,3), normals (V,3), uvs (V,2), tris (T,3).
+
+    Triangles are wound counter-clockwise seen from outside (TinyRenderer culls back faces);
+    UVs count texture repeats, always >= 0 (TinyRenderer wraps them with the fractional part).
+    """
+    if prim.kind == "box":
+        v, n, uv, t = _box_mesh(np.asarray(prim.size, dtype=float), tile)
+    elif prim.kind == "cylinder":
+        v, n, uv, t = _cylinder_mesh(prim.size[0], prim.size[1], tile)
+    else:
+        v, n, uv, t = _sphere_mesh(prim.size[0], tile)
+    r = prim.rotation()
+    v, n = v @ r.T + np.asarray(prim.position, dtype=float), n @ r.T
+    return v, n, uv, _orient_outward(v, n, t)
+
+
+def _orient_outward(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Drop degenerate triangles and flip those whose winding disagrees with their normals."""
+    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
+    face = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(face, axis=1)
+    keep = area2 > 1e-12 * max(1.0, float(area2.max(initial=0.0)))
+    agree = np.einsum("ij,ij->i", face, n[tris].sum(axis=1)) >= 0.0
+    out = tris.copy()
+    out[~agree] = out[~agree][:, [0, 2, 1]]
+    return out[keep]
+
+
+def write_obj(
+    path: str, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray
+) -> None:
+    """Write a Wavefront OBJ whose vertices share one index for v, vt and vn."""
+
+    def block(line: str, rows: np.ndarray) -> str:
+        return (line * len(rows)) % tuple(np.asarray(rows).ravel())
+
+    with open(path, "w") as f:
+        f.write(block("v %.5f %.5f %.5f\n", verts))
+        f.write(block("vt %.5f %.5f\n", uvs))
+        f.write(block("vn %.4f %.4f %.4f\n", normals))
+        f.write(block("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(tris + 1, 3, axis=1)))
+
+
+def _texture_tile(material: str) -> float:
+    """Metres covered by one repeat of a material's texture."""
+    if material == "grass_pitch":  # the whole pitch drawn once on its square ground
+        from mavca.worlds.materials import PITCH_GROUND_SIZE
+
+        return PITCH_GROUND_SIZE
+    return TEXTURE_TILE_M
+
+
+def _texture_file(material: str) -> str | None:
+    """Cached PNG of a material, or None when the materials module is unavailable."""
+    try:
+        from mavca.worlds.materials import texture_path
+    except ImportError:
+        return None
+    return texture_path(material)
+
+
+# --- The renderer ---------------------------------------------------------------------------
+
+
+def frustum_planes(
+    eye: np.ndarray,
+    forward: np.ndarray,
+    up: np.ndarray,
+    image_size: tuple[int, int],
+    fov_deg: float,
+    near: float,
+    far: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A view frustum as plane normals (6, 3) and offsets (6,); inside: n.x + d >= 0."""
+    left = np.cross(up, forward)
+    th = math.tan(math.radians(fov_deg) / 2.0)
+    tv = math.tan(math.radians(vertical_fov_deg(image_size, fov_deg)) / 2.0)
+    normals = np.array(
+        [
+            forward * th - left,
+            forward * th + left,
+            forward * tv - up,
+            forward * tv + up,
+            forward,
+            -forward,
+        ]
+    )
+    offsets = -normals @ eye
+    offsets[4] -= near
+    offsets[5] += far
+    return normals, offsets
+
+
+def boxes_in_frustum(
+    lo: np.ndarray, hi: np.ndarray, planes: tuple[np.ndarray, np.ndarray]
+) -> np.ndarray:
+    """Conservative test of AABBs (M, 3) against a frustum: False only if surely outside."""
+    normals, offsets = planes
+    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    reach = centre @ normals.T + half @ np.abs(normals).T + offsets  # max of n.x + d over a box
+    return np.all(reach >= 0.0, axis=1)
+
+
+class Renderer:
+    """One pybullet DIRECT client holding one world; renders the MAV camera and figure views.
+
+    Primitives are merged into one textured mesh body per (material, CHUNK_M cell). TinyRenderer
+    transforms every triangle of every visible body, so before each frame the bodies whose
+    bounding box lies outside the view frustum are hidden (alpha 0, which TinyRenderer skips);
+    the image is the same, the cost falls with what the camera cannot see.
+
+    >>> r = Renderer((36, 64)); r.load_world(world)
+    >>> rgb, depth = r.render(position, rotation, depth=True)   # (36, 64, 3) uint8, (36, 64) m
+    """
+
+    def __init__(
+        self,
+        image_size: tuple[int, int] = paper.IMAGE_SIZE,
+        fov_deg: float = paper.FOV_DEG,
+        near: float = paper.CAMERA_NEAR,
+        far: float = paper.CAMERA_FAR,
+        body_fixed: bool = paper.CAMERA_BODY_FIXED,
+    ) -> None:
+        self.image_size = _check_image_size(image_size)
+        camera_intrinsics(self.image_size, fov_deg)  # validates fov_deg
+        if not 0.0 < near < far:
+            raise ValueError(f"need 0 < near < far, got near={near}, far={far}")
+        self.fov_deg, self.near, self.far = float(fov_deg), float(near), float(far)
+        self.body_fixed = bool(body_fixed)
+        self.world: World | None = None
+        self._tmpdir = tempfile.mkdtemp(prefix="mavca-render-")
+        self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        # a rewritten OBJ must be re-read, and a cache would grow by one world per episode
+        self._p.setPhysicsEngineParameter(enableFileCaching=0)
+        self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
+        self._clear_scene()
+
+    def _clear_scene(self) -> None:
+        self._bodies: list[int] = []
+        self._colors: list[list[float]] = []
+        self._lo, self._hi = np.empty((0, 3)), np.empty((0, 3))
+        self._shown = np.zeros(0, dtype=bool)
+        self._background = np.array(INDOOR_BACKGROUND_RGB, dtype=np.uint8)
+
+    def load_world(self, world: World) -> None:
+        """(Re)build the scene from world.primitives. A no-op if this world is already loaded."""
+        if world is self.world:
+            return
+        self._p.resetSimulation()  # frees the previous world's shapes (and its textures)
+        self._clear_scene()
+        self.world = None
+        chunks: dict[tuple[str, int, int], list[Primitive]] = {}
+        for prim in world.primitives:
+            ix, iy = (math.floor(c / CHUNK_M) for c in prim.position[:2])
+            chunks.setdefault((prim.material, ix, iy), []).append(prim)
+        textures: dict[str, int | None] = {}
+        lo, hi = [], []
+        for i, ((material, _, _), prims) in enumerate(sorted(chunks.items())):
+            path = os.path.join(self._tmpdir, f"chunk{i}.obj")
+            write_obj(path, *_concat([primitive_mesh(q, _texture_tile(material)) for q in prims]))
+            if material not in textures:
+                png = _texture_file(material)
+                textures[material] = None if png is None else self._p.loadTexture(png)
+            texture = textures[material]
+            color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
+            shape = self._p.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=color)
+            body = self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
+            if texture is not None:
+                self._p.changeVisualShape(body, -1, textureUniqueId=texture)
+            boxes = [q.aabb() for q in prims]
+            lo.append(np.min([b[0] for b in boxes], axis=0))
+            hi.append(np.max([b[1] for b in boxes], axis=0))
+            self._bodies.append(body)
+            self._colors.append(color)
+        if self._bodies:
+            self._lo, self._hi = np.array(lo), np.array(hi)
+        self._shown = np.ones(len(self._bodies), dtype=bool)
+        self._background = np.array(SKY_RGB if world.outdoor else INDOOR_BACKGROUND_RGB, np.uint8)
+        self.world = world
+
+    def render(
+        self, position: np.ndarray, rotation: np.ndarray, depth: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The MAV camera at (position, R body->inertial): RGB (H, W, 3) uint8 and, if asked,
+        z-depth (H, W) float32 metres from the same render (far where nothing is hit)."""
+        eye, forward, up = camera_frame(position, rotation, self.body_fixed)
+        view = self._p.computeViewMatrix(eye, eye + forward, up)
+        self._cull(
+            frustum_planes(eye, forward, up, self.image_size, self.fov_deg, self.near, self.far)
+        )
+        rgb, buffer = self._draw(self.image_size, view, self._projection)
+        if not depth:
+            return rgb, None
+        z = linearise_depth(buffer, self.near, self.far)
+        z[buffer >= 1.0] = self.far
+        return rgb, z
+
+    def render_view(
+        self,
+        eye: np.ndarray,
+        target: np.ndarray,
+        up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+        image_size: tuple[int, int] = (360, 640),
+        fov_deg: float = 60.0,
+    ) -> np.ndarray:
+        """A third-person RGB view (H, W, 3) from eye to target (horizontal FoV), for figures."""
+        size = _check_image_size(image_size)
+        eye, target = np.asarray(eye, float), np.asarray(target, float)
+        forward = (target - eye) / np.linalg.norm(target - eye)
+        left = np.cross(np.asarray(up, float), forward)
+        cam_up = np.cross(forward, left / np.linalg.norm(left))
+        self._cull(frustum_planes(eye, forward, cam_up, size, fov_deg, VIEW_NEAR, VIEW_FAR))
+        projection = projection_matrix(size, fov_deg, VIEW_NEAR, VIEW_FAR)
+        view = self._p.computeViewMatrix(eye, target, np.asarray(up, float))
+        return self._draw(size, view, projection)[0]
+
+    def _cull(self, planes: tuple[np.ndarray, np.ndarray]) -> None:
+        """Show the bodies that may be in the frustum, hide the others (only the changes)."""
+        show = boxes_in_frustum(self._lo, self._hi, planes)
+        for i in np.flatnonzero(show != self._shown):
+            rgba = self._colors[i][:3] + [1.0 if show[i] else 0.0]
+            self._p.changeVisualShape(self._bodies[i], -1, rgbaColor=rgba)
+        self._shown = show
+
+    def _draw(
+        self, size: tuple[int, int], view: list[float], projection: list[float]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        h, w = size
+        _, _, rgba, buffer, _ = self._p.getCameraImage(
+            w,
+            h,
+            view,
+            projection,
+            renderer=pybullet.ER_TINY_RENDERER,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK,
+            shadow=0,
+            lightDirection=LIGHT_DIRECTION,
+            lightColor=(1.0, 1.0, 1.0),
+            lightAmbientCoeff=LIGHT_AMBIENT,
+            lightDiffuseCoeff=LIGHT_DIFFUSE,
+            lightSpecularCoeff=LIGHT_SPECULAR,
+        )
+        rgba = np.reshape(rgba, (h, w, 4))
+        buffer = np.reshape(buffer, (h, w))
+        rgb = np.ascontiguousarray(rgba[:, :, :3])
+        rgb[buffer >= 1.0] = self._background
+        return rgb, buffer
+
+    def close(self) -> None:
+        """Disconnect the pybullet client and delete the mesh files; safe to call twice."""
+        p, self._p = getattr(self, "_p", None), None
+        if p is not None:
+            try:
+                p.disconnect()
+            except pybullet.error:
+                pass
+        tmpdir, self._tmpdir = getattr(self, "_tmpdir", None), None
+        if tmpdir:
+            shutil.rmtree(tmpdir, ignore_errors=True)
+
+    def __del__(self) -> None:
+        self.close()

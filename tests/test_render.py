@@ -1,0 +1,293 @@
+"""Renderer: camera geometry against closed forms, depth, back-projection, textures, lifecycle."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mavca import paper
+from mavca.render import (
+    INDOOR_BACKGROUND_RGB,
+    SKY_RGB,
+    Renderer,
+    backproject,
+    camera_frame,
+    camera_intrinsics,
+    primitive_mesh,
+    vertical_fov_deg,
+)
+from mavca.worlds.primitives import Primitive, World, rpy_to_matrix
+
+SIZE = (144, 256)
+
+
+def world_of(*prims: Primitive, outdoor: bool = False) -> World:
+    return World("test", tuple(prims), ((-50, -50, -50), (50, 50, 50)), 10.0, outdoor=outdoor)
+
+
+def wall_at(x: float, material: str = "concrete") -> Primitive:
+    """A big wall whose near face is the plane x = x."""
+    return Primitive("box", (x + 0.5, 0.0, 0.0), (0.5, 40.0, 40.0), material=material)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    r = Renderer(SIZE)
+    yield r
+    r.close()
+
+
+def test_intrinsics_of_the_paper_camera():
+    fx, fy, cx, cy = camera_intrinsics(paper.IMAGE_SIZE, paper.FOV_DEG)
+    assert (fx, fy, cx, cy) == pytest.approx((128.0, 128.0, 128.0, 72.0))
+    assert vertical_fov_deg(paper.IMAGE_SIZE, 90.0) == pytest.approx(
+        math.degrees(2 * math.atan(144 / 256))
+    )
+    with pytest.raises(ValueError, match="fov_deg"):
+        camera_intrinsics(SIZE, 180.0)
+    with pytest.raises(ValueError, match="image_size"):
+        Renderer((0, 64))
+    with pytest.raises(ValueError, match="image_size"):
+        Renderer((36.5, 64))
+
+
+def test_wall_5m_ahead_reads_5m_everywhere(renderer):
+    renderer.load_world(world_of(wall_at(5.0)))
+    rgb, depth = renderer.render([0.0, 0.0, 0.0], np.eye(3), depth=True)
+    assert rgb.shape == (*SIZE, 3) and rgb.dtype == np.uint8
+    assert depth.shape == SIZE and depth.dtype == np.float32
+    np.testing.assert_allclose(depth, 5.0, rtol=0.01)  # z-depth: flat across the image
+    assert abs(float(depth[72, 128]) - 5.0) < 1e-3
+    assert renderer.render([0.0, 0.0, 0.0], np.eye(3))[1] is None
+
+
+@pytest.mark.parametrize("y, z", [(0.0, 0.0), (3.0, 1.0), (-5.0, -2.0), (8.0, 4.5)])
+def test_a_point_at_a_known_bearing_lands_on_the_predicted_pixel(renderer, y, z):
+    """A small ball 10 m ahead: the centroid of its pixels is the projection of its centre."""
+    renderer.load_world(world_of(Primitive("sphere", (10.0, y, z), (0.15,))))
+    _, depth = renderer.render([0.0, 0.0, 0.0], np.eye(3), depth=True)
+    rows, cols = np.nonzero(depth < renderer.far)
+    fx, fy, cx, cy = camera_intrinsics(SIZE, paper.FOV_DEG)
+    assert cols.mean() + 0.5 == pytest.approx(cx - fx * y / 10.0, abs=0.35)
+    assert rows.mean() + 0.5 == pytest.approx(cy - fy * z / 10.0, abs=0.35)
+    assert depth[rows, cols].min() == pytest.approx(10.0 - 0.15, abs=0.04)  # 8-facet ball
+
+
+def test_camera_tilts_with_the_body_or_stays_level_with_the_gimbal():
+    ball = world_of(Primitive("sphere", (10.0, 0.0, 0.0), (0.2,)))
+    fx, fy, cx, cy = camera_intrinsics(SIZE, paper.FOV_DEG)
+    pitch = math.radians(10.0)  # nose down: body x tips below the horizon
+    yaw = math.radians(20.0)
+    rot = rpy_to_matrix(0.0, pitch, yaw)
+    for body_fixed in (True, False):
+        r = Renderer(SIZE, body_fixed=body_fixed)
+        r.load_world(ball)
+        _, depth = r.render([0.0, 0.0, 0.0], rot, depth=True)
+        rows, cols = np.nonzero(depth < r.far)
+        u, v = cols.mean() + 0.5, rows.mean() + 0.5
+        # yawing left moves the ball right in both cases
+        eye, forward, up = camera_frame([0, 0, 0], rot, body_fixed)
+        left = np.cross(up, forward)
+        p = np.array([10.0, 0.0, 0.0])
+        assert u == pytest.approx(cx - fx * (p @ left) / (p @ forward), abs=0.5)
+        assert v == pytest.approx(cy - fy * (p @ up) / (p @ forward), abs=0.5)
+        if body_fixed:
+            assert v < cy - 10  # nose down: the ball rises in the image
+        else:
+            assert v == pytest.approx(cy, abs=0.5)
+        r.close()
+
+
+def test_roll_turns_the_image():
+    """Rolled 90 deg right (body y turned up), body z points to inertial -y: a ball on the
+    left (+y) is "below" the camera and appears at the bottom of the image."""
+    r = Renderer(SIZE)
+    r.load_world(world_of(Primitive("sphere", (10.0, 3.0, 0.0), (0.2,))))
+    _, depth = r.render([0.0, 0.0, 0.0], rpy_to_matrix(math.pi / 2, 0.0, 0.0), depth=True)
+    rows, cols = np.nonzero(depth < r.far)
+    fx, fy, cx, cy = camera_intrinsics(SIZE, paper.FOV_DEG)
+    assert cols.mean() + 0.5 == pytest.approx(cx, abs=0.5)
+    assert rows.mean() + 0.5 == pytest.approx(cy + fy * 3.0 / 10.0, abs=0.5)
+    r.close()
+
+
+def test_backprojected_wall_points_have_the_wall_x(renderer):
+    renderer.load_world(world_of(wall_at(5.0)))
+    position = np.array([1.0, 0.5, -0.3])
+    rot = rpy_to_matrix(0.1, -0.15, 0.4)
+    _, depth = renderer.render(position, rot, depth=True)
+    points = backproject(depth, position, rot, paper.FOV_DEG)
+    assert len(points) == depth.size
+    np.testing.assert_allclose(points[:, 0], 5.0, atol=0.03)
+    # the same pixels, level gimbal
+    r = Renderer(SIZE, body_fixed=False)
+    r.load_world(world_of(wall_at(5.0)))
+    _, depth = r.render(position, rot, depth=True)
+    points = backproject(depth, position, rot, paper.FOV_DEG, body_fixed=False)
+    np.testing.assert_allclose(points[:, 0], 5.0, atol=0.03)
+    r.close()
+
+
+def test_backproject_drops_far_pixels_and_keeps_geometry():
+    depth = np.full((4, 8), paper.CAMERA_FAR, dtype=np.float32)
+    depth[1, 2] = 3.0
+    depth[2, 5] = 25.0
+    assert len(backproject(depth, np.zeros(3), np.eye(3), 90.0)) == 2
+    (p,) = backproject(depth, np.zeros(3), np.eye(3), 90.0, max_depth=20.0)
+    fx, fy, cx, cy = camera_intrinsics((4, 8), 90.0)
+    np.testing.assert_allclose(p, [3.0, -(2.5 - cx) / fx * 3.0, -(1.5 - cy) / fy * 3.0])
+    with pytest.raises(ValueError, match="depth"):
+        backproject(np.zeros(5), np.zeros(3), np.eye(3), 90.0)
+
+
+def test_nothing_hit_is_far_and_background_is_sky_outdoors():
+    r = Renderer((36, 64))
+    floor = Primitive("box", (0.0, 0.0, -2.5), (40.0, 40.0, 0.5), material="concrete")
+    for outdoor, color in ((True, SKY_RGB), (False, INDOOR_BACKGROUND_RGB)):
+        r.load_world(world_of(floor, outdoor=outdoor))
+        rgb, depth = r.render([0.0, 0.0, 0.0], np.eye(3), depth=True)
+        sky = depth >= r.far
+        assert sky[:18].all() and not sky[-6:].any()  # upper half sky, lower rows floor
+        assert (rgb[sky] == color).all()
+        assert (depth[sky] == r.far).all()
+    r.close()
+
+
+def test_lighting_separates_the_faces_of_a_box(renderer):
+    """Seen from a corner, the top, front and side faces of a white box differ in shade."""
+    renderer.load_world(
+        world_of(Primitive("box", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), material="painted_white"))
+    )
+    view = renderer.render_view(eye=[-4.0, -4.0, 3.0], target=[0.0, 0.0, 0.0], image_size=(90, 160))
+    assert view.shape == (90, 160, 3)
+    # one pixel on each face, from the projection of each face centre
+    means = []
+    for face in ([0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]):
+        u, v = _project(np.array(face), [-4.0, -4.0, 3.0], [0.0, 0.0, 0.0], (90, 160), 60.0)
+        means.append(view[int(v) - 1 : int(v) + 2, int(u) - 1 : int(u) + 2].mean())
+    assert (
+        min(
+            abs(a - b)
+            for a, b in [(means[0], means[1]), (means[0], means[2]), (means[1], means[2])]
+        )
+        > 4.0
+    )
+
+
+def _project(p, eye, target, size, fov):
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    f = (target - eye) / np.linalg.norm(target - eye)
+    left = np.cross([0.0, 0.0, 1.0], f)
+    left /= np.linalg.norm(left)
+    up = np.cross(f, left)
+    fx, fy, cx, cy = camera_intrinsics(size, fov)
+    d = p - eye
+    return cx - fx * (d @ left) / (d @ f), cy - fy * (d @ up) / (d @ f)
+
+
+def test_walls_carry_their_material_texture(renderer):
+    from mavca.worlds.materials import mean_color
+
+    images = {}
+    for material in ("brick", "wood"):
+        renderer.load_world(world_of(wall_at(3.0, material)))
+        images[material] = renderer.render([0.0, 0.0, 0.0], np.eye(3))[0].astype(float)
+        assert images[material].std(axis=(0, 1)).max() > 5.0  # a pattern, not a flat colour
+        # the shading scales the texture by about the same factor in every channel
+        rgb = images[material].reshape(-1, 3).mean(axis=0)
+        ref = np.asarray(mean_color(material)) * 255.0
+        np.testing.assert_allclose(rgb / rgb.sum(), ref / ref.sum(), atol=0.03)
+    assert np.abs(images["brick"] - images["wood"]).mean() > 10.0
+
+
+def test_textures_repeat_in_metres_not_per_face():
+    """A 10 m face gets two 5 m repeats; a small face keeps the true scale."""
+    big = primitive_mesh(Primitive("box", (0.0, 0.0, 0.0), (5.0, 5.0, 0.1)))
+    small = primitive_mesh(Primitive("box", (0.0, 0.0, 0.0), (0.5, 0.5, 0.5)))
+    assert big[2].max() == pytest.approx(2.0)
+    assert small[2].max() == pytest.approx(0.2)
+    assert (big[2] >= 0).all() and (small[2] >= 0).all()
+
+
+@pytest.mark.parametrize(
+    "prim",
+    [
+        Primitive("box", (1.0, 2.0, 3.0), (0.5, 0.2, 0.3), rpy=(0.3, 0.2, 1.0)),
+        Primitive("cylinder", (1.0, -2.0, 0.5), (0.3, 1.2), rpy=(1.2, 0.0, 0.4)),
+        Primitive("sphere", (0.0, 0.0, 1.0), (0.7,)),
+    ],
+)
+def test_meshes_lie_on_the_primitive_and_face_outwards(prim):
+    verts, normals, uvs, tris = primitive_mesh(prim)
+    lo, hi = prim.aabb()
+    assert (verts >= lo - 1e-9).all() and (verts <= hi + 1e-9).all()
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+    a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+    face = np.cross(b - a, c - a)
+    outward = (a + b + c) / 3.0 - np.asarray(prim.position)
+    assert (np.einsum("ij,ij->i", face, outward) > 0).all()  # CCW seen from outside
+
+
+def test_culling_changes_nothing_in_the_image():
+    """Hiding the bodies outside the frustum must not change a single pixel."""
+    rng = np.random.default_rng(0)
+    prims = [wall_at(60.0)] + [
+        Primitive(
+            "box", tuple(rng.uniform([-40, -40, -3], [40, 40, 3])), (0.5, 0.5, 0.5), material=m
+        )
+        for m in ("wood", "metal", "brick") * 30
+    ]
+    r = Renderer((36, 64))
+    r.load_world(world_of(*prims))
+    assert len(r._bodies) > 20
+    for yaw in (0.0, 1.0, 2.5, -2.0):
+        rot = rpy_to_matrix(0.0, 0.1, yaw)
+        culled = r.render([0.0, 0.0, 0.0], rot, depth=True)
+        assert not r._shown.all()
+        r._cull = lambda planes: None  # draw everything
+        for i, body in enumerate(r._bodies):
+            r._p.changeVisualShape(body, -1, rgbaColor=r._colors[i])
+        full = r.render([0.0, 0.0, 0.0], rot, depth=True)
+        np.testing.assert_array_equal(culled[0], full[0])
+        np.testing.assert_array_equal(culled[1], full[1])
+        del r._cull
+        r._shown = np.ones(len(r._bodies), dtype=bool)
+    r.close()
+
+
+def test_reloading_worlds_reuses_memory():
+    """pybullet leaks in-memory vertex lists; our OBJ path must not grow with every world."""
+    r = Renderer((36, 64))
+
+    def rss_mb():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 1e6
+
+    rng = np.random.default_rng(1)
+
+    def world():
+        prims = [
+            Primitive("box", tuple(rng.uniform(-20, 20, 3)), tuple(rng.uniform(0.2, 1, 3)))
+            for _ in range(300)
+        ]
+        return world_of(*prims)
+
+    for _ in range(3):
+        r.load_world(world())
+    before = rss_mb()
+    for _ in range(15):
+        r.load_world(world())
+    assert (rss_mb() - before) / 15 < 0.5  # MB per world (in-memory vertices: ~4 MB)
+    r.close()
+
+
+def test_same_world_is_not_rebuilt_and_close_is_idempotent():
+    r = Renderer((36, 64))
+    w = world_of(wall_at(5.0))
+    r.load_world(w)
+    bodies = list(r._bodies)
+    r.load_world(w)
+    assert r._bodies == bodies
+    r.close()
+    r.close()
+    del r  # __del__ after close is safe
