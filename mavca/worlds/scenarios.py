@@ -1,0 +1,65 @@
+"""The scenario catalog: which world each scenario name stands for.
+
+Evaluation scenarios are fixed layouts (one generator seed each, below), so every trial of a
+scenario sees the same world. "train" draws a fresh corridor from the caller's generator; its
+seeds are drawn from [2^32, 2^63), disjoint from the evaluation seeds (all < 2^32), so training
+never sees an evaluation layout.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from mavca.worlds import catalog, materials, scenes
+from mavca.worlds.primitives import World
+
+SCENARIOS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")  # Table I order
+ALL_SCENARIOS = ("train", "empty") + SCENARIOS
+
+SCENARIO_SEEDS = {
+    "TL1": 1101,
+    "TL2": 1102,
+    "TL3": 1103,
+    "TL4": 1104,
+    "TU1": 2101,
+    "TU2": 2102,
+    "TU3": 2103,
+    "TU4": 2104,
+    "FP": 3101,
+    "PG": 4101,
+}
+TRAIN_SEED_RANGE = (2**32, 2**63)  # training corridor seeds; evaluation seeds lie below
+
+
+def check_scenario(name: str) -> str:
+    """Return name if it is a scenario, else raise ValueError naming the valid ones."""
+    if name not in ALL_SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; valid: {ALL_SCENARIOS}")
+    return name
+
+
+def make_world(scenario: str, rng: np.random.Generator | None = None) -> World:
+    """The World of a scenario. "train": a new corridor drawn from rng (fresh entropy if None);
+    every other scenario: the same cached World on every call (rng is ignored)."""
+    check_scenario(scenario)
+    if scenario != "train":
+        return _fixed_world(scenario)
+    rng = np.random.default_rng() if rng is None else rng
+    seed = int(rng.integers(*TRAIN_SEED_RANGE))
+    return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, "train")
+
+
+@functools.cache
+def _fixed_world(scenario: str) -> World:
+    if scenario == "empty":
+        return scenes.empty_corridor()
+    seed = SCENARIO_SEEDS[scenario]
+    if scenario.startswith("TL"):
+        return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, scenario)
+    if scenario.startswith("TU"):
+        return scenes.corridor(seed, catalog.HELDOUT_TYPES, materials.HELDOUT_MATERIALS, scenario)
+    if scenario == "FP":
+        return scenes.football_pitch(seed)
+    return scenes.playground(seed)

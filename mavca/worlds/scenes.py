@@ -1,0 +1,604 @@
+"""Scene generators: the corridor (training, TL, TU, empty), the football pitch and the playground.
+
+Every scene is a `World`: structure (floor or ground, walls, ceiling, fences) plus objects from
+the catalog. Structure slabs are split into ~5 m panels because pybullet maps a texture once
+onto each box face. Objects are placed by rejection sampling so that they do not overlap, stay
+inside the scene, keep the start zone clear and never close the corridor (a path at least
+`paper.PASSAGE_MIN` wide runs past every object). At least a third of them are placed on the
+requested line: their geometry comes within `paper.LINE_MARGIN` of some point (x, 0, 0).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from mavca import paper
+from mavca.worlds import catalog, materials
+from mavca.worlds.primitives import Primitive, World
+
+CEILING_Z = paper.FLOOR_Z + paper.CORRIDOR_HEIGHT
+CORRIDOR_HALF_WIDTH = paper.CORRIDOR_WIDTH / 2
+CORRIDOR_X1 = paper.CORRIDOR_X0 + paper.CORRIDOR_LENGTH
+CORRIDOR_BOUNDS = (
+    (paper.CORRIDOR_X0, -CORRIDOR_HALF_WIDTH, paper.FLOOR_Z),
+    (CORRIDOR_X1, CORRIDOR_HALF_WIDTH, CEILING_Z),
+)
+STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")
+EMPTY_MATERIALS = ("concrete", "plaster", "plaster")  # floor, walls, ceiling of `empty`
+
+OBJECT_CLEARANCE = 0.3  # minimum gap between the bounding boxes of two objects [m]
+PLACEMENT_TRIES = 200  # rejection-sampling attempts per object
+LAYOUT_TRIES = 10  # attempts at a whole corridor layout meeting the counts
+PASSAGE_GRID = 0.25  # cell size of the top-down grid of the passability check [m]
+LINE_SAMPLE_STEP = 0.05  # spacing of the points (x, 0, 0) used to measure distance to the line [m]
+FAR_PANEL = 20.0  # panel size of the far ground ring of outdoor scenes [m]
+GROUND_RING = 60.0  # width of the ground ring around an outdoor scene's inner area [m]
+
+# Football pitch (FP)
+FP_BOUNDS = ((-10.0, -25.0, paper.FLOOR_Z), (100.0, 25.0, paper.FLOOR_Z + 10.0))
+FP_N_OBJECTS = (32, 40)  # concrete boxes and stacks, inclusive range
+FP_TYPE_WEIGHTS = (0.45, 0.35, 0.20)  # concrete_box, box_stack, box_pyramid
+FP_SPREAD_Y = 15.0  # boxes off the line are scattered over |y| <= this [m]
+FP_PITCH_CENTRE_X = 45.0  # the start is 7.5 m in front of one goal line, the pitch runs along +x
+FP_BOARD_OFFSET = 4.0  # advertising boards stand this far outside the touch and goal lines [m]
+FP_BOARD = (7.5, 0.1, 1.0)  # board length, thickness, height [m]
+FP_BOARD_COLORS = ("painted_blue", "painted_white", "painted_red", "painted_yellow")
+
+# Playground (PG)
+PG_BOUNDS = ((-10.0, -15.0, paper.FLOOR_Z), (45.0, 15.0, paper.FLOOR_Z + 10.0))
+PG_AREA = ((-8.0, -13.0), (42.0, 13.0))  # fenced rubber area (x, y) corners [m]
+PG_OBJECTS_X = (6.0, 38.0)  # equipment is placed in this x range [m]
+PG_SCALE = (0.85, 1.2)  # playground equipment varies less than corridor furniture
+PG_CLEARANCE = 1.0  # room around each piece of equipment [m]
+PG_FENCE = (1.0, 2.5, 0.04)  # fence height, post spacing, post radius [m]
+PG_EQUIPMENT = ("slide", "swing", "climbing_frame", "seesaw", "playhouse", "roundabout")
+PG_EXTRAS = {
+    "bench": (3, 4),
+    "tree": (3, 5),
+    "swing": (0, 1),
+    "slide": (0, 1),
+    "climbing_frame": (0, 1),
+}  # extra pieces: inclusive count ranges
+PG_ON_LINE = ("slide", "swing", "climbing_frame", "playhouse", "tree")  # kinds put on the line
+PG_MATERIALS = {
+    "slide": ("painted_red", "painted_yellow", "painted_blue"),
+    "swing": ("painted_blue", "painted_green", "painted_red"),
+    "climbing_frame": ("painted_yellow", "painted_red", "painted_green"),
+    "seesaw": ("painted_green", "painted_blue", "painted_yellow"),
+    "playhouse": ("wood",),
+    "roundabout": ("painted_red", "painted_blue"),
+    "bench": ("wood",),
+    "tree": ("bark",),
+}
+
+
+# --- Geometry ------------------------------------------------------------------------------
+
+
+def signed_distance(prim: Primitive, points: np.ndarray) -> np.ndarray:
+    """Exact signed distance from points (N, 3) to a primitive (negative inside) [m]."""
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    local = (pts - np.asarray(prim.position)) @ prim.rotation()  # = R^T (p - c), row-wise
+    if prim.kind == "sphere":
+        return np.linalg.norm(local, axis=1) - prim.size[0]
+    if prim.kind == "box":
+        q = np.abs(local) - np.asarray(prim.size)
+    else:
+        r, hh = prim.size
+        q = np.stack([np.hypot(local[:, 0], local[:, 1]) - r, np.abs(local[:, 2]) - hh], axis=1)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    return outside + np.minimum(q.max(axis=1), 0.0)
+
+
+def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
+    """Distance from a set of primitives to the requested line {(x, 0, 0): 0 <= x <= x_max}."""
+    best = math.inf
+    for p in prims:
+        lo, hi = p.aabb()
+        x0, x1 = max(0.0, lo[0] - 1.0), min(x_max, hi[0] + 1.0)
+        if x0 > x1:
+            continue
+        xs = np.append(np.arange(x0, x1, LINE_SAMPLE_STEP), x1)
+        pts = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
+        best = min(best, float(signed_distance(p, pts).min()))
+    return best
+
+
+def footprint(prims: Sequence[Primitive]) -> tuple[np.ndarray, np.ndarray]:
+    """Union of the primitives' axis-aligned bounding boxes projected on (x, y)."""
+    boxes = [p.aabb() for p in prims]
+    lo = np.min([b[0][:2] for b in boxes], axis=0)
+    hi = np.max([b[1][:2] for b in boxes], axis=0)
+    return lo, hi
+
+
+def slab(
+    lo: Sequence[float],
+    hi: Sequence[float],
+    material: str,
+    label: str,
+    panel: float = paper.PANEL_SIZE,
+) -> list[Primitive]:
+    """An axis-aligned slab [lo, hi] split into ~panel-sized boxes along its two long axes."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    extent = hi - lo
+    thin = int(np.argmin(extent))
+    counts = [1 if axis == thin else max(1, round(extent[axis] / panel)) for axis in range(3)]
+    edges = [np.linspace(lo[a], hi[a], counts[a] + 1) for a in range(3)]
+    prims = []
+    for i in range(counts[0]):
+        for j in range(counts[1]):
+            for k in range(counts[2]):
+                a = np.array([edges[0][i], edges[1][j], edges[2][k]])
+                b = np.array([edges[0][i + 1], edges[1][j + 1], edges[2][k + 1]])
+                prims.append(
+                    Primitive(
+                        "box",
+                        tuple((a + b) / 2),
+                        tuple((b - a) / 2),
+                        material=material,
+                        label=label,
+                    )
+                )
+    return prims
+
+
+# --- Placement -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Placed:
+    """One object of a scene: how it was drawn and the primitives it became."""
+
+    type: str
+    x: float
+    y: float
+    yaw: float
+    scale: float
+    material: str
+    prims: tuple[Primitive, ...]
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+
+    def record(self, x_max: float) -> dict:
+        d = dict(
+            type=self.type,
+            x=self.x,
+            y=self.y,
+            yaw=self.yaw,
+            scale=self.scale,
+            material=self.material,
+            n_parts=len(self.prims),
+        )
+        d["on_line"] = line_distance(self.prims, x_max) <= paper.LINE_MARGIN
+        return d
+
+
+class Layout:
+    """Objects placed so far in a rectangular region, with the placement rules of the scenes.
+
+    Passability is checked on a top-down occupancy grid: with every object's bounding box (and
+    the region's sides) grown by passage / 2, free cells must still connect the region's two
+    ends, so a path at least `passage` wide runs past every object. Conservative: it ignores
+    flying over low objects or under hanging ones.
+    """
+
+    def __init__(
+        self,
+        x_range: tuple[float, float],
+        y_range: tuple[float, float],
+        clearance: float = OBJECT_CLEARANCE,
+        passage: float | None = paper.PASSAGE_MIN,
+    ):
+        self.x_range, self.y_range = x_range, y_range
+        self.clearance, self.passage = clearance, passage
+        self.items: list[Placed] = []
+        if passage is not None:
+            pad = passage / 2 + PASSAGE_GRID
+            self._x0, self._y0 = x_range[0] - pad, y_range[0]
+            nx = math.ceil((x_range[1] + pad - self._x0) / PASSAGE_GRID)
+            ny = math.ceil((y_range[1] - y_range[0]) / PASSAGE_GRID)
+            self._blocked = np.zeros((nx, ny), dtype=bool)
+            x_all = (self._x0, self._x0 + nx * PASSAGE_GRID)
+            for y_side in y_range:  # the sides (walls, fences) keep the path off them too
+                self._mark(self._blocked, (x_all[0], y_side), (x_all[1], y_side))
+
+    def fits(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Inside the region, clear of every object, and the scene stays passable."""
+        if lo[0] < self.x_range[0] or hi[0] > self.x_range[1]:
+            return False
+        if lo[1] < self.y_range[0] or hi[1] > self.y_range[1]:
+            return False
+        c = self.clearance
+        for it in self.items:
+            if (
+                lo[0] < it.hi[0] + c
+                and hi[0] > it.lo[0] - c
+                and lo[1] < it.hi[1] + c
+                and hi[1] > it.lo[1] - c
+            ):
+                return False
+        return self.passage is None or self._passable(lo, hi)
+
+    def _cells(self, lo: Sequence[float], hi: Sequence[float]) -> tuple[slice, slice]:
+        """Grid cells whose centres lie within passage / 2 of the box [lo, hi]."""
+        g, m = PASSAGE_GRID, self.passage / 2
+        nx, ny = self._blocked.shape
+        i0 = max(0, math.ceil((lo[0] - m - self._x0) / g - 0.5))
+        i1 = min(nx, math.floor((hi[0] + m - self._x0) / g - 0.5) + 1)
+        j0 = max(0, math.ceil((lo[1] - m - self._y0) / g - 0.5))
+        j1 = min(ny, math.floor((hi[1] + m - self._y0) / g - 0.5) + 1)
+        return slice(i0, i1), slice(j0, j1)
+
+    def _mark(self, grid: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> None:
+        grid[self._cells(lo, hi)] = True
+
+    def _passable(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """With the candidate added, free cells still connect the first and the last column."""
+        si, sj = self._cells(lo, hi)
+        ring = (slice(max(0, si.start - 1), si.stop + 1), slice(max(0, sj.start - 1), sj.stop + 1))
+        if not self._blocked[ring].any():
+            return True  # an obstacle touching no other cannot cut the free space in two
+        grid = self._blocked.copy()
+        grid[si, sj] = True
+        labels, _ = ndimage.label(~grid)
+        first, last = labels[0][labels[0] > 0], labels[-1][labels[-1] > 0]
+        return bool(np.intersect1d(first, last).size)
+
+    def add(self, item: Placed) -> None:
+        self.items.append(item)
+        if self.passage is not None:
+            self._mark(self._blocked, item.lo, item.hi)
+
+
+def place(
+    layout: Layout,
+    rng: np.random.Generator,
+    types: Sequence[str],
+    type_weights: Sequence[float] | None,
+    materials_: Sequence[str],
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    scale_range: tuple[float, float],
+    x_max: float | None = None,
+    floor_z: float = paper.FLOOR_Z,
+    ceiling_z: float = CEILING_Z,
+) -> Placed | None:
+    """Draw one object (type, material, pose, scale) until it fits the layout, or give up (None).
+
+    With x_max given, the object must also come within LINE_MARGIN of the requested line.
+    """
+    for _ in range(PLACEMENT_TRIES):
+        t = str(rng.choice(types, p=type_weights))
+        mat = str(rng.choice(materials_))
+        x, y = rng.uniform(*x_range), rng.uniform(*y_range)
+        yaw, s = rng.uniform(-math.pi, math.pi), rng.uniform(*scale_range)
+        prims = catalog.build_object(t, x, y, yaw, s, mat, floor_z, ceiling_z)
+        lo, hi = footprint(prims)
+        if not layout.fits(lo, hi):
+            continue
+        if x_max is not None and line_distance(prims, x_max) > paper.LINE_MARGIN:
+            continue
+        item = Placed(
+            t,
+            float(x),
+            float(y),
+            float(yaw),
+            float(s),
+            mat,
+            tuple(prims),
+            (float(lo[0]), float(lo[1])),
+            (float(hi[0]), float(hi[1])),
+        )
+        layout.add(item)
+        return item
+    return None
+
+
+def scatter(
+    layout: Layout,
+    rng: np.random.Generator,
+    n: int,
+    types: Sequence[str],
+    materials_: Sequence[str],
+    x_range: tuple[float, float],
+    y_half: float,
+    x_max: float,
+    type_weights: Sequence[float] | None = None,
+    scale_range: tuple[float, float] = paper.OBJECT_SCALE,
+) -> None:
+    """Place n objects: ceil(n * LINE_FRACTION) on the line, one per equal x-stratum (so they
+    do not bunch up), then the rest anywhere in |y| <= y_half."""
+    n_line = math.ceil(n * paper.LINE_FRACTION)
+    edges = np.linspace(x_range[0], min(x_range[1], x_max), n_line + 1)
+    m = paper.LINE_MARGIN
+    for k in range(n_line):
+        place(
+            layout,
+            rng,
+            types,
+            type_weights,
+            materials_,
+            (edges[k], edges[k + 1]),
+            (-m, m),
+            scale_range,
+            x_max,
+        )
+    for _ in range(PLACEMENT_TRIES):
+        if len(layout.items) >= n:
+            break
+        place(layout, rng, types, type_weights, materials_, x_range, (-y_half, y_half), scale_range)
+
+
+# --- Scenes --------------------------------------------------------------------------------
+
+
+def _check_names(names: Sequence[str], valid: Sequence[str], what: str) -> tuple[str, ...]:
+    if len(names) == 0:
+        raise ValueError(f"need at least one {what}; valid: {tuple(valid)}")
+    for name in names:
+        if name not in valid:
+            raise ValueError(f"unknown {what} {name!r}; valid: {tuple(valid)}")
+    return tuple(names)
+
+
+def corridor_shell(floor: str, walls: str, ceiling: str) -> list[Primitive]:
+    """Floor, ceiling, side walls and end walls of the corridor, as ~5 m panels.
+
+    Floor, ceiling and side walls run under/over the end walls (x0 - t to x1 + t), which also
+    keeps every panel edge off x = 0: TinyRenderer drops a triangle with a vertex exactly in
+    the camera plane, and every episode starts at x = 0.
+    """
+    t, y, x0, x1 = paper.WALL_THICKNESS, CORRIDOR_HALF_WIDTH, paper.CORRIDOR_X0, CORRIDOR_X1
+    z0, z1 = paper.FLOOR_Z, CEILING_Z
+    prims = slab((x0 - t, -y - t, z0 - t), (x1 + t, y + t, z0), floor, "floor")
+    prims += slab((x0 - t, -y - t, z1), (x1 + t, y + t, z1 + t), ceiling, "ceiling")
+    prims += slab((x0 - t, -y - t, z0), (x1 + t, -y, z1), walls, "wall")
+    prims += slab((x0 - t, y, z0), (x1 + t, y + t, z1), walls, "wall")
+    prims += slab((x0 - t, -y, z0), (x0, y, z1), walls, "wall")
+    prims += slab((x1, -y, z0), (x1 + t, y, z1), walls, "wall")
+    return prims
+
+
+def corridor(
+    seed: int,
+    object_types: Sequence[str],
+    materials_: Sequence[str],
+    name: str,
+    n_objects: tuple[int, int] = paper.N_OBJECTS,
+) -> World:
+    """A 200 x 16 x 10 m corridor with 40-70 random objects (SPEC 4); deterministic in seed."""
+    object_types = _check_names(object_types, catalog.ALL_TYPES, "object type")
+    materials_ = _check_names(materials_, materials.ALL_MATERIALS, "material")
+    if not 1 <= n_objects[0] <= n_objects[1]:
+        raise ValueError(f"n_objects must be (lo, hi) with 1 <= lo <= hi, got {n_objects}")
+    rng = np.random.default_rng(seed)
+    floor, walls, ceiling = (str(m) for m in rng.choice(materials_, size=3))
+    n = int(rng.integers(n_objects[0], n_objects[1] + 1))
+    y = CORRIDOR_HALF_WIDTH
+    for _ in range(LAYOUT_TRIES):  # rejection sampling nearly always succeeds at once
+        layout = Layout((paper.START_CLEAR_X, paper.CORRIDOR_OBJECTS_X_END), (-y, y))
+        scatter(layout, rng, n, object_types, materials_, layout.x_range, y, paper.X_MAX_CORRIDOR)
+        on_line = sum(it.record(paper.X_MAX_CORRIDOR)["on_line"] for it in layout.items)
+        if len(layout.items) == n and on_line >= math.ceil(n * paper.LINE_FRACTION):
+            break
+    else:
+        raise RuntimeError(f"could not lay out {n} objects in corridor seed {seed}")
+    shell = corridor_shell(floor, walls, ceiling)
+    return _world(
+        name,
+        shell,
+        layout.items,
+        CORRIDOR_BOUNDS,
+        paper.X_MAX_CORRIDOR,
+        False,
+        seed,
+        dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling),
+    )
+
+
+def empty_corridor() -> World:
+    """The corridor with no objects (tests, debugging)."""
+    shell = corridor_shell(*EMPTY_MATERIALS)
+    floor, walls, ceiling = EMPTY_MATERIALS
+    return _world(
+        "empty",
+        shell,
+        [],
+        CORRIDOR_BOUNDS,
+        paper.X_MAX_CORRIDOR,
+        False,
+        None,
+        dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling),
+    )
+
+
+def ground_with_ring(
+    lo: tuple[float, float],
+    hi: tuple[float, float],
+    material: str,
+    panel: float | None,
+    ring_material: str = "grass",
+) -> list[Primitive]:
+    """Ground slab (top at FLOOR_Z) over [lo, hi] plus a coarser ring of grass around it.
+
+    panel None keeps the inner area one box (the football pitch texture covers it whole).
+    """
+    z0, z1, w = paper.FLOOR_Z - paper.WALL_THICKNESS, paper.FLOOR_Z, GROUND_RING
+    (x0, y0), (x1, y1) = lo, hi
+    inner = panel if panel is not None else math.inf
+    prims = slab((x0, y0, z0), (x1, y1, z1), material, "ground", panel=inner)
+    rings = (
+        ((x0 - w, y0 - w), (x0, y1 + w)),
+        ((x1, y0 - w), (x1 + w, y1 + w)),
+        ((x0, y0 - w), (x1, y0)),
+        ((x0, y1), (x1, y1 + w)),
+    )
+    for (a0, b0), (a1, b1) in rings:
+        prims += slab((a0, b0, z0), (a1, b1, z1), ring_material, "ground", panel=FAR_PANEL)
+    return prims
+
+
+def _boards(x0: float, x1: float, y0: float, y1: float) -> list[Primitive]:
+    """Advertising boards around the rectangle [x0, x1] x [y0, y1], colours cycling."""
+    length, thick, height = FP_BOARD
+    prims, k = [], 0
+    z = paper.FLOOR_Z + height / 2
+    for (a, b), along_x, fixed in (
+        ((x0, x1), True, y0),
+        ((x0, x1), True, y1),
+        ((y0, y1), False, x0),
+        ((y0, y1), False, x1),
+    ):
+        n = max(1, round((b - a) / length))
+        edges = np.linspace(a, b, n + 1)
+        for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
+            mid, half = (c0 + c1) / 2, (c1 - c0) / 2 - 0.05
+            pos = (mid, fixed, z) if along_x else (fixed, mid, z)
+            size = (half, thick / 2, height / 2) if along_x else (thick / 2, half, height / 2)
+            prims.append(
+                Primitive("box", pos, size, material=FP_BOARD_COLORS[k % 4], label="fence")
+            )
+            k += 1
+    return prims
+
+
+def football_pitch(seed: int) -> World:
+    """FP: a football pitch under open sky, concrete boxes on and around the line (x 6-90 m)."""
+    rng = np.random.default_rng(seed)
+    half = materials.PITCH_GROUND_SIZE / 2
+    cx = FP_PITCH_CENTRE_X
+    structure = ground_with_ring((cx - half, -half), (cx + half, half), "grass_pitch", None)
+    hl, hw = materials.PITCH_LENGTH / 2, materials.PITCH_WIDTH / 2
+    off = FP_BOARD_OFFSET
+    structure += _boards(cx - hl - off, cx + hl + off, -hw - off, hw + off)
+    goals = [
+        catalog.build_object("football_goal", cx + sx * hl, 0.0, yaw, 1.0, "painted_white")
+        for sx, yaw in ((-1, 0.0), (1, math.pi))
+    ]
+    n = int(rng.integers(FP_N_OBJECTS[0], FP_N_OBJECTS[1] + 1))
+    layout = Layout((paper.START_CLEAR_X, paper.X_MAX_FP), (-hw, hw), passage=None)
+    scatter(
+        layout,
+        rng,
+        n,
+        catalog.FP_TYPES,
+        ("concrete",),
+        layout.x_range,
+        FP_SPREAD_Y,
+        paper.X_MAX_FP,
+        type_weights=FP_TYPE_WEIGHTS,
+    )
+    structure += [p for g in goals for p in g]
+    return _world(
+        "FP",
+        structure,
+        layout.items,
+        FP_BOUNDS,
+        paper.X_MAX_FP,
+        True,
+        seed,
+        dict(kind="football_pitch", ground="grass_pitch"),
+    )
+
+
+def _fence(lo: tuple[float, float], hi: tuple[float, float]) -> list[Primitive]:
+    """A post-and-rail fence around the rectangle [lo, hi]."""
+    height, spacing, r = PG_FENCE
+    z0, mat = paper.FLOOR_Z, "painted_green"
+    (x0, y0), (x1, y1) = lo, hi
+    prims = []
+    for (a, b), c, along_x in (
+        ((x0, x1), y0, True),
+        ((x0, x1), y1, True),
+        ((y0, y1), x0, False),
+        ((y0, y1), x1, False),
+    ):
+        n = max(1, round((b - a) / spacing))
+        for v in np.linspace(a, b, n + 1):
+            pos = (v, c, z0 + height / 2) if along_x else (c, v, z0 + height / 2)
+            prims.append(
+                Primitive(
+                    "cylinder",
+                    tuple(float(q) for q in pos),
+                    (r, height / 2),
+                    material=mat,
+                    label="fence",
+                )
+            )
+        for zr in (0.45 * height, 0.9 * height):
+            mid = (a + b) / 2
+            pos = (mid, c, z0 + zr) if along_x else (c, mid, z0 + zr)
+            half = ((b - a) / 2, 0.03, 0.04) if along_x else (0.03, (b - a) / 2, 0.04)
+            prims.append(Primitive("box", pos, half, material=mat, label="fence"))
+    return prims
+
+
+def playground(seed: int) -> World:
+    """PG: a fenced playground on rubber ground; slides, swings, climbing frames, benches, trees."""
+    rng = np.random.default_rng(seed)
+    structure = ground_with_ring(PG_AREA[0], PG_AREA[1], "rubber", paper.PANEL_SIZE)
+    structure += _fence(PG_AREA[0], PG_AREA[1])
+    kinds = list(PG_EQUIPMENT)
+    for kind, (lo, hi) in PG_EXTRAS.items():
+        kinds += [kind] * int(rng.integers(lo, hi + 1))
+    kinds = [str(k) for k in rng.permutation(kinds)]
+    candidates = sorted((k for k in kinds if k in PG_ON_LINE), key=lambda k: k == "tree")
+    on_line = candidates[: math.ceil(len(kinds) * paper.LINE_FRACTION)]  # equipment first
+    rest = list(kinds)
+    for k in on_line:
+        rest.remove(k)
+    inner_y = (PG_AREA[0][1] + 1.0, PG_AREA[1][1] - 1.0)
+    layout = Layout(PG_OBJECTS_X, inner_y, clearance=PG_CLEARANCE)
+    edges = np.linspace(PG_OBJECTS_X[0], paper.X_MAX_PG, len(on_line) + 1)
+    m = paper.LINE_MARGIN
+    for k, kind in enumerate(on_line):
+        place(
+            layout,
+            rng,
+            (kind,),
+            None,
+            PG_MATERIALS[kind],
+            (edges[k], edges[k + 1]),
+            (-m, m),
+            PG_SCALE,
+            paper.X_MAX_PG,
+        )
+    for kind in rest:
+        place(layout, rng, (kind,), None, PG_MATERIALS[kind], PG_OBJECTS_X, inner_y, PG_SCALE)
+    return _world(
+        "PG",
+        structure,
+        layout.items,
+        PG_BOUNDS,
+        paper.X_MAX_PG,
+        True,
+        seed,
+        dict(kind="playground", ground="rubber"),
+    )
+
+
+def _world(
+    name: str,
+    structure: list[Primitive],
+    items: list[Placed],
+    bounds,
+    x_max: float,
+    outdoor: bool,
+    seed: int | None,
+    meta: dict,
+) -> World:
+    objects = [it.record(x_max) for it in items]
+    meta = dict(
+        meta,
+        n_structure=len(structure),
+        objects=objects,
+        n_on_line=sum(o["on_line"] for o in objects),
+    )
+    prims = tuple(structure) + tuple(p for it in items for p in it.prims)
+    return World(name, prims, bounds, x_max, outdoor, seed, meta)
