@@ -4,10 +4,12 @@
 - S-DOD: (1/N) sum_n S_n d_opt / d_n, where d_n is the mean over the trial's control steps of
   ||p(t_i) - p_r(t_i)|| and d_opt the mean distance to the requested line of the points of the
   optimal path (Dijkstra on the ground-truth voxel grid, obstacles inflated by the MAV radius).
-  Both distances are floored at `paper.DOD_FLOOR` (one DOD voxel) and the ratio is capped at
-  `paper.DOD_RATIO_MAX` = 1: on a free line d_opt = 0 and the plain ratio would be 0 for every
-  trial, however well it tracks; a grid-quantised d_opt can also sit slightly above a real
-  trajectory's d_n, which would push the ratio past the maximum of 1 the paper gives it.
+  Both distances are floored at `paper.DOD_FLOOR` (1 cm) and the ratio is capped at
+  `paper.DOD_RATIO_MAX` = 1. On a free line d_opt = 0 and eq. 12 is 0 for every trial however
+  well it tracks; with the floor a trial exactly on the line scores 1 and any other one
+  ~0.01 m / d_n. The floor sits well below the d_opt of every evaluation scenario (0.04-0.2 m
+  measured), so there it changes nothing. The cap: a grid-quantised d_opt can sit slightly above
+  a real trajectory's d_n, which would push the ratio past the maximum of 1 the paper gives it.
 - ACE: Table I's ceiling of exactly 12.00 = 3 j_max^2 is the value of ||u||^2 with all three jerk
   components saturated, so ACE is the mean over trials of the time-average of ||u(t_i)||^2;
   ACE_eq13 is eq. 13 as printed, the mean over trials of sum_i ||u(t_i)|| dt.

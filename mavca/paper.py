@@ -60,7 +60,7 @@ APF_V_MAX_FACTOR = 1.5  # |v_ref| <= factor * |v_d|
 # S-DOD optimal path (eq. 12)
 DOD_VOXEL = 0.5  # ground-truth grid resolution for Dijkstra [m]
 DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line)
-DOD_FLOOR = DOD_VOXEL  # S-DOD uses max(d, floor) for d_opt and d_n: d_opt = 0 on a free line
+DOD_FLOOR = 0.01  # S-DOD uses max(d, floor) for d_opt and d_n; matters only where d_opt = 0 [m]
 DOD_RATIO_MAX = 1.0  # S-DOD ratio clipped here: the paper calls 1.0 its maximum (eq. 12)
 # Worlds (SPEC 4): generator parameters of the corridors and outdoor scenes
 WALL_THICKNESS = 0.5  # walls, floor and ceiling slabs, just outside the flyable region [m]
