@@ -275,9 +275,9 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
 
 
 def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)
+    """One thread per worker: the workers are the parallelism (torch reads this on import)."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
 
 
 # --- Runs ----------------------------------------------------------------------------------
