@@ -306,6 +306,8 @@ def test_fixed_scenarios_are_deterministic():
     assert scenes.football_pitch(scenarios.SCENARIO_SEEDS["FP"]) == make_world("FP")
     assert scenes.playground(scenarios.SCENARIO_SEEDS["PG"]) == make_world("PG")
     assert len({make_world(n).primitives for n in CORRIDORS}) == len(CORRIDORS)
+    for p in make_world("FP").primitives + make_world("TU1").primitives:  # no numpy scalars
+        assert all(type(v) is float for v in p.position + p.size + p.rpy)
 
 
 def test_train_worlds_follow_the_generator():

@@ -109,6 +109,11 @@ def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
     return best
 
 
+def _floats(values) -> tuple[float, ...]:
+    """Plain Python floats, so that primitives hold no numpy scalars."""
+    return tuple(float(v) for v in values)
+
+
 def footprint(prims: Sequence[Primitive]) -> tuple[np.ndarray, np.ndarray]:
     """Union of the primitives' axis-aligned bounding boxes projected on (x, y)."""
     boxes = [p.aabb() for p in prims]
@@ -139,8 +144,8 @@ def slab(
                 prims.append(
                     Primitive(
                         "box",
-                        tuple((a + b) / 2),
-                        tuple((b - a) / 2),
+                        _floats((a + b) / 2),
+                        _floats((b - a) / 2),
                         material=material,
                         label=label,
                     )
@@ -459,10 +464,10 @@ def _boards(x0: float, x1: float, y0: float, y1: float) -> list[Primitive]:
         edges = np.linspace(a, b, n + 1)
         for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
             mid, half = (c0 + c1) / 2, (c1 - c0) / 2 - 0.05
-            pos = (mid, fixed, z) if along_x else (fixed, mid, z)
+            pos = _floats((mid, fixed, z) if along_x else (fixed, mid, z))
             size = (half, thick / 2, height / 2) if along_x else (thick / 2, half, height / 2)
             prims.append(
-                Primitive("box", pos, size, material=FP_BOARD_COLORS[k % 4], label="fence")
+                Primitive("box", pos, _floats(size), material=FP_BOARD_COLORS[k % 4], label="fence")
             )
             k += 1
     return prims
@@ -533,9 +538,9 @@ def _fence(lo: tuple[float, float], hi: tuple[float, float]) -> list[Primitive]:
             )
         for zr in (0.45 * height, 0.9 * height):
             mid = (a + b) / 2
-            pos = (mid, c, z0 + zr) if along_x else (c, mid, z0 + zr)
+            pos = _floats((mid, c, z0 + zr) if along_x else (c, mid, z0 + zr))
             half = ((b - a) / 2, 0.03, 0.04) if along_x else (0.03, (b - a) / 2, 0.04)
-            prims.append(Primitive("box", pos, half, material=mat, label="fence"))
+            prims.append(Primitive("box", pos, _floats(half), material=mat, label="fence"))
     return prims
 
 
