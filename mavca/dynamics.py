@@ -5,8 +5,8 @@ position, velocity and acceleration follow a cubic in time and are integrated ex
 physical inputs of eq. 2 are recovered from (a, R, u) through eq. 3 and 5: the thrust
 f = m e^lambda with e^lambda = |a + g|, the body rates (omega_1, omega_2) from
 q = e^-lambda R^T u = [omega_2, -omega_1, lambda_dot], and omega_3 = 0 (constant heading).
-The attitude R is propagated with R' = R [omega]x. Pure numpy: nothing here knows about
-rendering or worlds.
+The attitude R follows R' = R [omega]x, whose solution over a period is closed form.
+Pure numpy: nothing here knows about rendering or worlds.
 """
 
 from __future__ import annotations
@@ -87,11 +87,11 @@ def integrate_jerk(
 def propagate_attitude(
     R: np.ndarray, a: np.ndarray, u: np.ndarray, dt: float, substeps: int = paper.ATTITUDE_SUBSTEPS
 ) -> np.ndarray:
-    """Integrate R' = R [omega]x over dt while a(t) = a + u t, omega from eq. 5 at each substep.
+    """Integrate R' = R [omega]x numerically over dt while a(t) = a + u t, omega from eq. 5.
 
     Each substep evaluates omega at its midpoint and applies the exact rotation exp([omega h]x);
-    the result is re-orthonormalised. Its third column then matches (a + g)/|a + g| to integration
-    accuracy (the tests bound it); `step` removes that residual, see there.
+    the result is re-orthonormalised. `step` uses the closed form `rotate_attitude` instead; this
+    integrator is the reference the tests hold the closed form to.
     """
     h = dt / substeps
     for k in range(substeps):
@@ -102,27 +102,30 @@ def propagate_attitude(
     return U @ Vt
 
 
-def align_third_axis(R: np.ndarray, r3: np.ndarray) -> np.ndarray:
-    """Rotate R by the smallest rotation that takes its third column onto unit vector r3."""
-    c = R[:, 2]
-    axis = np.cross(c, r3)
+def rotate_attitude(R: np.ndarray, a: np.ndarray, a_next: np.ndarray) -> np.ndarray:
+    """Exact solution of R' = R [omega]x over a period of constant jerk, omega_3 = 0.
+
+    Under constant u the thrust vector a(t) + g moves on a straight line, so its direction R_3(t)
+    moves on the great circle through R_3(t0) and R_3(t1). With omega_3 = 0 the angular velocity
+    R_3 x R_3' is then always along that circle's fixed normal: the attitude turns about one
+    inertial axis, by the angle between the two thrust directions.
+    """
+    f0, f1 = a + GRAVITY_VECTOR, a_next + GRAVITY_VECTOR
+    axis = np.cross(f0, f1)
     s = float(np.linalg.norm(axis))
     if s < 1e-15:
         return R
-    angle = np.arctan2(s, float(np.dot(c, r3)))
+    angle = np.arctan2(s, float(np.dot(f0, f1)))
     return so3_exp(axis / s * angle) @ R
 
 
 def step(state: MAVState, u: np.ndarray, dt: float = paper.DT) -> tuple[MAVState, PhysicalInputs]:
     """Advance one control period under constant jerk u; return the new state and the inputs.
 
-    The translational part is exact. The attitude is integrated from the recovered body rates, then
-    its third axis is snapped onto the exact thrust direction (a correction of order 1e-7 rad per
-    step) so that R never drifts from what eq. 2 requires over a 450-step episode.
+    Translation and attitude are both exact (triple integrator; `rotate_attitude`). The inputs
+    returned are those at the start of the period (they vary within it).
     """
     u = np.asarray(u, dtype=float)
     inputs = physical_inputs(state.a, state.R, u)
     p, v, a = integrate_jerk(state.p, state.v, state.a, u, dt)
-    R = propagate_attitude(state.R, state.a, u, dt)
-    R = align_third_axis(R, thrust_direction(a))
-    return MAVState(p, v, a, R), inputs
+    return MAVState(p, v, a, rotate_attitude(state.R, state.a, a)), inputs

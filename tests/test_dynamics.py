@@ -24,6 +24,17 @@ def test_constant_jerk_from_rest_is_cubic():
     np.testing.assert_allclose(state.a, u * t, atol=1e-9)
 
 
+def test_heading_is_kept_by_omega3_zero():
+    """A pure sideways manoeuvre rolls the MAV but leaves body x in the x-z plane."""
+    state = dynamics.hover(np.zeros(3))
+    for k, u in enumerate([np.array([0.0, 2.0, 0.0])] * 5 + [np.array([0.0, -2.0, 0.0])] * 5):
+        state, _ = dynamics.step(state, u)
+        assert abs(state.R[1, 0]) < 1e-12  # no yaw: body x has no y component
+        if k == 4:
+            assert state.R[1, 2] == pytest.approx(2.0 / np.hypot(2.0, paper.GRAVITY))  # rolled
+    np.testing.assert_allclose(state.R, np.eye(3), atol=1e-12)  # a = 0 again: level
+
+
 def test_hover_stays_put_with_thrust_mg():
     p0 = np.array([1.0, -2.0, 0.5])
     state, inputs = run(dynamics.hover(p0), [np.zeros(3)] * 100)
@@ -41,11 +52,11 @@ def random_jerks(n, seed):
 
 def test_attitude_stays_orthonormal_and_consistent_with_thrust_direction():
     state = dynamics.hover(np.zeros(3))
-    for u in random_jerks(300, seed=1):
-        # Before the third-axis snap, integration alone keeps R_3 on (a+g)/|a+g|.
-        R_free = dynamics.propagate_attitude(state.R, state.a, u, paper.DT)
-        a_next = state.a + u * paper.DT
-        np.testing.assert_allclose(R_free[:, 2], dynamics.thrust_direction(a_next), atol=1e-6)
+    for k, u in enumerate(random_jerks(300, seed=1)):
+        if k % 10 == 0:  # the closed form against sub-stepped integration of R' = R[w]x
+            R_num = dynamics.propagate_attitude(state.R, state.a, u, paper.DT, substeps=50)
+            R_exact = dynamics.rotate_attitude(state.R, state.a, state.a + u * paper.DT)
+            np.testing.assert_allclose(R_num, R_exact, atol=1e-8)
         state, inputs = dynamics.step(state, u)
         np.testing.assert_allclose(state.R.T @ state.R, np.eye(3), atol=1e-12)
         assert np.linalg.det(state.R) == pytest.approx(1.0)

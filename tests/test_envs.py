@@ -148,13 +148,10 @@ def test_deviation_terminates():
 
 
 def test_eval_noise_start_and_jerk():
-    starts = []
-    for seed in range(200):
-        env = TeleopEnv(scenario="empty", image_size=(8, 8), eval_noise=True)
-        _, info = env.reset(seed=seed)
-        starts.append(info["position"][1])
-        env.close()
-    assert np.std(starts) == pytest.approx(np.sqrt(3.0), rel=0.15)
+    env = TeleopEnv(scenario="empty", image_size=(8, 8), eval_noise=True)
+    starts = [env.reset(seed=seed)[1]["position"][1] for seed in range(400)]
+    env.close()
+    assert np.std(starts) == pytest.approx(np.sqrt(3.0), rel=0.1)
     env = TeleopEnv(scenario="empty", image_size=(8, 8), eval_noise=False)
     _, info = env.reset(seed=0)
     np.testing.assert_array_equal(info["position"], 0.0)
