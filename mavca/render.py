@@ -2,8 +2,8 @@
 
 Each `Renderer` owns one pybullet DIRECT client and draws with TinyRenderer (no GPU, no
 shadows). The scene is built from `World.primitives` only: every primitive becomes a small
-textured triangle mesh, and the meshes of one material are merged into one body, so a world of
-a few hundred primitives is a dozen bodies.
+textured triangle mesh, merged into one body per material and `CHUNK_M` cell; bodies outside
+the view frustum are hidden before each frame (TinyRenderer itself transforms every triangle).
 
 Why meshes written as OBJ files, and not pybullet's GEOM_BOX or in-memory vertex lists:
 - GEOM_BOX maps a texture once onto each face whatever its size, so a 200 m wall and a 0.4 m
@@ -155,11 +155,11 @@ def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
 # --- Meshes: one primitive -> vertices, normals, UVs (texture repeats), triangles -------------
 
 
-def _repeats(length: float, tile: float) -> float:
+def _repeats(length: float | np.ndarray, tile: float) -> np.ndarray:
     """Texture repeats over a face edge: true scale below one tile, else a whole number so that
     the periodic texture joins seamlessly across neighbouring panels."""
-    n = length / tile
-    return n if n < 1.0 else float(round(n))
+    n = np.asarray(length, dtype=float) / tile
+    return np.where(n < 1.0, n, np.round(n))
 
 
 def _facets(radius: float) -> int:
@@ -167,23 +167,41 @@ def _facets(radius: float) -> int:
     return int(np.clip(math.ceil(2.0 * math.pi * radius / FACET_M), MIN_FACETS, MAX_FACETS))
 
 
-def _box_mesh(half: np.ndarray, tile: float) -> tuple[np.ndarray, ...]:
-    verts, normals, uvs, tris = [], [], [], []
+def _unit_box() -> tuple[np.ndarray, ...]:
+    """Template of a box mesh: 4 vertices per face as corner signs (24, 3), normals (24, 3),
+    the axes that u and v run along (24, 2), u and v as 0/1 fractions (24, 2), triangles (12, 3)
+    wound counter-clockwise seen from outside."""
+    signs, normals, axes, fracs, tris = [], [], [], [], []
     for axis in range(3):
         b, c = (axis + 1) % 3, (axis + 2) % 3  # tangents; for the z faces (x, y)
-        rb, rc = _repeats(2 * half[b], tile), _repeats(2 * half[c], tile)
         for sign in (-1.0, 1.0):
-            base = len(verts)
+            base = len(signs)
             for sb, sc in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
                 q = np.zeros(3)
-                q[axis], q[b], q[c] = sign * half[axis], sb * half[b], sc * half[c]
-                verts.append(q)
-                uvs.append(((sb + 1) / 2 * rb, (sc + 1) / 2 * rc))
-            n = np.zeros(3)
-            n[axis] = sign
-            normals += [n] * 4
-            tris += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
-    return np.array(verts), np.array(normals), np.array(uvs), np.array(tris)
+                q[axis], q[b], q[c] = sign, sb, sc
+                signs.append(q)
+                normals.append(np.eye(3)[axis] * sign)
+                axes.append((b, c))
+                fracs.append(((sb + 1) / 2, (sc + 1) / 2))
+            quad = [(base, base + 1, base + 2), (base, base + 2, base + 3)]
+            tris += quad if sign > 0 else [t[::-1] for t in quad]  # e_b x e_c = +e_axis
+    return np.array(signs), np.array(normals), np.array(axes), np.array(fracs), np.array(tris)
+
+
+_BOX = _unit_box()
+
+
+def _boxes_mesh(
+    half: np.ndarray, rot: np.ndarray, centre: np.ndarray, tile: float
+) -> tuple[np.ndarray, ...]:
+    """Inertial meshes of B boxes at once: half extents (B, 3), rotations (B, 3, 3), centres."""
+    signs, normals, axes, fracs, tris = _BOX
+    b = len(half)
+    verts = np.einsum("bij,bvj->bvi", rot, signs[None] * half[:, None, :]) + centre[:, None, :]
+    norms = np.einsum("bij,vj->bvi", rot, normals)
+    uvs = fracs[None] * _repeats(2.0 * half, tile)[:, axes]  # (B, 24, 2)
+    faces = tris[None] + 24 * np.arange(b)[:, None, None]
+    return verts.reshape(-1, 3), norms.reshape(-1, 3), uvs.reshape(-1, 2), faces.reshape(-1, 3)
 
 
 def _cylinder_mesh(radius: float, half_height: float, tile: float) -> tuple[np.ndarray, ...]:
@@ -248,14 +266,26 @@ def primitive_mesh(prim: Primitive, tile: float = TEXTURE_TILE_M) -> tuple[np.nd
     UVs count texture repeats, always >= 0 (TinyRenderer wraps them with the fractional part).
     """
     if prim.kind == "box":
-        v, n, uv, t = _box_mesh(np.asarray(prim.size, dtype=float), tile)
-    elif prim.kind == "cylinder":
+        return chunk_mesh([prim], tile)
+    if prim.kind == "cylinder":
         v, n, uv, t = _cylinder_mesh(prim.size[0], prim.size[1], tile)
     else:
         v, n, uv, t = _sphere_mesh(prim.size[0], tile)
     r = prim.rotation()
     v, n = v @ r.T + np.asarray(prim.position, dtype=float), n @ r.T
     return v, n, uv, _orient_outward(v, n, t)
+
+
+def chunk_mesh(prims: list[Primitive], tile: float = TEXTURE_TILE_M) -> tuple[np.ndarray, ...]:
+    """One mesh for many primitives (boxes vectorised, the round shapes one by one)."""
+    boxes = [q for q in prims if q.kind == "box"]
+    parts = [primitive_mesh(q, tile) for q in prims if q.kind != "box"]
+    if boxes:
+        half = np.array([q.size for q in boxes], dtype=float)
+        rot = np.array([q.rotation() for q in boxes])
+        centre = np.array([q.position for q in boxes], dtype=float)
+        parts.append(_boxes_mesh(half, rot, centre, tile))
+    return _concat(parts)
 
 
 def _orient_outward(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -401,7 +431,7 @@ class Renderer:
         lo, hi = [], []
         for i, ((material, _, _), prims) in enumerate(sorted(chunks.items())):
             path = os.path.join(self._tmpdir, f"chunk{i}.obj")
-            write_obj(path, *_concat([primitive_mesh(q, _texture_tile(material)) for q in prims]))
+            write_obj(path, *chunk_mesh(prims, _texture_tile(material)))
             if material not in textures:
                 png = _texture_file(material)
                 textures[material] = None if png is None else self._p.loadTexture(png)
