@@ -15,12 +15,14 @@ each with its own env and hence its own pybullet client) when `workers > 1`.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 import multiprocessing as mp
 import os
 import tempfile
 import time
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -52,6 +54,7 @@ COLUMNS = (
     "y0",
     "x_final",
     "wall_s",
+    "config",
 )
 
 
@@ -69,6 +72,7 @@ class TrialSpec:
     policy_path: str | None
     out_dir: str
     d_opt: float
+    config: str
 
     @property
     def group(self) -> tuple[str, str, float]:
@@ -150,7 +154,9 @@ def _write_csv_atomic(df: pd.DataFrame, target: Path) -> None:
 
 
 def _read_done(target: Path) -> pd.DataFrame:
-    return pd.read_csv(target) if target.exists() else pd.DataFrame(columns=COLUMNS)
+    if not target.exists():
+        return pd.DataFrame(columns=COLUMNS)
+    return pd.read_csv(target, dtype={"config": str})
 
 
 # --- One trial -----------------------------------------------------------------------------
@@ -179,6 +185,15 @@ def load_policy(policy: Any):
     if not hasattr(policy, "predict"):
         raise ValueError(f"policy must be a path to a saved SB3 model or a model, got {policy!r}")
     return policy
+
+
+def policy_fingerprint(model) -> str:
+    """A short hash of a policy's weights, so results of a retrained policy are not mixed."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.policy.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().numpy().tobytes())
+    return digest.hexdigest()[:12]
 
 
 def policy_image_size(model) -> tuple[int, int]:
@@ -270,7 +285,7 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     target = trajectory_path(spec.out_dir, spec.label, spec.scenario, spec.v_d, spec.seed)
     metrics._atomic_savez(target, **traj)
     row = dict(method=spec.label, scenario=spec.scenario, v_d=spec.v_d, trial=spec.trial)
-    row.update(seed=spec.seed, d_opt=spec.d_opt, **fields)
+    row.update(seed=spec.seed, d_opt=spec.d_opt, config=spec.config, **fields)
     return {k: row[k] for k in COLUMNS}
 
 
@@ -360,7 +375,10 @@ def run_grid(
     if model is not None:
         sizes["sac"] = size
 
-    specs, done = _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path)
+    policy_id = {"sac": policy_fingerprint(model)} if model is not None else {}
+    specs, done = _plan(
+        methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id
+    )
     global _IN_PROCESS_MODEL
     _IN_PROCESS_MODEL = model if workers == 1 else None
     try:
@@ -374,12 +392,17 @@ def run_grid(
     if not tables:
         return pd.DataFrame(columns=COLUMNS)
     result = pd.concat(tables, ignore_index=True)
-    result = result[result.seed.isin(seeds)].sort_values(["method", "scenario", "v_d", "trial"])
-    return result.reset_index(drop=True)
+    result = result[result.seed.isin(seeds)].copy()
+    result["trial"] = result.seed - seed  # rows from an earlier run may have had another base
+    return result.sort_values(["method", "scenario", "v_d", "trial"]).reset_index(drop=True)
 
 
-def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path):
-    """The trials still to fly (longest first) and what is already on disk per group."""
+def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id):
+    """The trials still to fly (longest first) and what is already on disk per group.
+
+    A row on disk counts as flown only if its `config` fingerprint (world geometry, image
+    size, policy weights) matches the current one; stale rows are dropped and flown again.
+    """
     from mavca.worlds import make_world
 
     specs, done, x_max = [], {}, {}
@@ -389,25 +412,37 @@ def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_
         d_opt = metrics.d_opt(world, scenario)
         for method, v_d in itertools.product(methods, speeds):
             name = label or method
+            parts = [method, metrics.world_hash(world), sizes[method], policy_id.get(method)]
+            config = hashlib.sha256(repr(parts).encode()).hexdigest()[:12]
             table = _read_done(results_path(out, name, scenario, v_d))
+            stale = table.config.astype(str) != config
+            if stale.any():
+                warnings.warn(
+                    f"{results_path(out, name, scenario, v_d)}: {int(stale.sum())} trials were "
+                    "flown with another world, image size or policy; flying them again",
+                    stacklevel=3,
+                )
+                table = table[~stale].reset_index(drop=True)
             done[(name, scenario, v_d)] = table
-            flown = set(table.seed.astype(int)) if len(table) else set()
+            flown = set(table.seed.astype(int))
             path = policy_path if method == "sac" else None
             for k in range(int(n_trials)):
                 if seed + k not in flown:
-                    spec = TrialSpec(
-                        method,
-                        name,
-                        scenario,
-                        v_d,
-                        k,
-                        seed + k,
-                        sizes[method],
-                        path,
-                        str(out),
-                        d_opt,
+                    specs.append(
+                        TrialSpec(
+                            method=method,
+                            label=name,
+                            scenario=scenario,
+                            v_d=v_d,
+                            trial=k,
+                            seed=seed + k,
+                            image_size=sizes[method],
+                            policy_path=path,
+                            out_dir=str(out),
+                            d_opt=d_opt,
+                            config=config,
+                        )
                     )
-                    specs.append(spec)
     specs.sort(key=lambda s: -paper.i_max_for(x_max[s.scenario], s.v_d))
     return specs, done
 

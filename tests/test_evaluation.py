@@ -73,6 +73,18 @@ def test_apf_trials_resume(tmp_path, monkeypatch):
     assert flown == [9]  # seeds 7 and 8 come from disk
     pd.testing.assert_frame_equal(again.iloc[:2], df, check_dtype=False)
 
+    # A row flown under another configuration (world, image size, policy) is flown again.
+    table = pd.read_csv(csv)
+    table.loc[table.seed == 8, "config"] = "stale"
+    table.to_csv(csv, index=False)
+    flown.clear()
+    with pytest.warns(UserWarning, match="1 trials"):
+        kw = dict(n_trials=3, seed=7, out_dir=tmp_path, image_size=SMALL, progress=False)
+        third = evaluation.run_trials("apf", "PG", 3.5, **kw)
+    assert flown == [8] and len(third) == 3
+    same = [c for c in third.columns if c != "wall_s"]
+    pd.testing.assert_frame_equal(third[same], again[same], check_dtype=False)
+
 
 def test_parallel_matches_serial(tmp_path):
     kw = dict(n_trials=2, seed=3, image_size=SMALL, progress=False)
