@@ -35,8 +35,10 @@ from mavca import paper
 from mavca.worlds.primitives import Primitive, World
 
 TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a ~5 m panel
-FACET_M = 0.25  # target facet width around cylinders and spheres [m] ...
-MIN_FACETS, MAX_FACETS = 8, 24  # ... within these bounds (render cost grows with triangles)
+# Facets around cylinders and spheres: about FACET_M wide at 256 px image width, wider for
+# smaller images (their pixels are coarser, and render cost grows with triangles), within bounds.
+FACET_M = 0.25  # [m]
+MIN_FACETS, MAX_FACETS = 6, 24
 CHUNK_M = 10.0  # primitives are merged into bodies per material and 10 m x 10 m cell (culling)
 # Lambert light from behind, above and left of a MAV flying +x (unit vector towards the light):
 # tops, faces towards the camera, left- and right-facing sides get distinct shades.
@@ -162,9 +164,14 @@ def _repeats(length: float | np.ndarray, tile: float) -> np.ndarray:
     return np.where(n < 1.0, n, np.round(n))
 
 
-def _facets(radius: float) -> int:
-    """Facets around a circle of this radius: about FACET_M wide, within the bounds."""
-    return int(np.clip(math.ceil(2.0 * math.pi * radius / FACET_M), MIN_FACETS, MAX_FACETS))
+def facet_width(image_width: int) -> float:
+    """Target facet width [m] for a camera image this wide: FACET_M at 256 px, at most 2x."""
+    return FACET_M * min(2.0, max(1.0, 256.0 / image_width))
+
+
+def _facets(radius: float, facet_m: float) -> int:
+    """Facets around a circle of this radius: about facet_m wide, within the bounds."""
+    return int(np.clip(math.ceil(2.0 * math.pi * radius / facet_m), MIN_FACETS, MAX_FACETS))
 
 
 def _unit_box() -> tuple[np.ndarray, ...]:
@@ -204,8 +211,10 @@ def _boxes_mesh(
     return verts.reshape(-1, 3), norms.reshape(-1, 3), uvs.reshape(-1, 2), faces.reshape(-1, 3)
 
 
-def _cylinder_mesh(radius: float, half_height: float, tile: float) -> tuple[np.ndarray, ...]:
-    n = _facets(radius)
+def _cylinder_mesh(
+    radius: float, half_height: float, tile: float, facet_m: float
+) -> tuple[np.ndarray, ...]:
+    n = _facets(radius, facet_m)
     theta = np.linspace(0.0, 2.0 * np.pi, n + 1)
     ring = np.stack([np.cos(theta), np.sin(theta), np.zeros(n + 1)], axis=1)
     ru, rv = _repeats(2 * np.pi * radius, tile), _repeats(2 * half_height, tile)
@@ -233,8 +242,8 @@ def _cylinder_mesh(radius: float, half_height: float, tile: float) -> tuple[np.n
     return _concat(parts)
 
 
-def _sphere_mesh(radius: float, tile: float) -> tuple[np.ndarray, ...]:
-    n = _facets(radius)
+def _sphere_mesh(radius: float, tile: float, facet_m: float) -> tuple[np.ndarray, ...]:
+    n = _facets(radius, facet_m)
     m = n // 2
     phi = np.linspace(0.0, np.pi, m + 1)[:, None]  # polar angle from +z
     theta = np.linspace(0.0, 2.0 * np.pi, n + 1)[None, :]
@@ -259,27 +268,31 @@ def _concat(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
     )
 
 
-def primitive_mesh(prim: Primitive, tile: float = TEXTURE_TILE_M) -> tuple[np.ndarray, ...]:
+def primitive_mesh(
+    prim: Primitive, tile: float = TEXTURE_TILE_M, facet_m: float = FACET_M
+) -> tuple[np.ndarray, ...]:
     """Inertial-frame mesh of a primitive: vertices (V,3), normals (V,3), uvs (V,2), tris (T,3).
 
     Triangles are wound counter-clockwise seen from outside (TinyRenderer culls back faces);
     UVs count texture repeats, always >= 0 (TinyRenderer wraps them with the fractional part).
     """
     if prim.kind == "box":
-        return chunk_mesh([prim], tile)
+        return chunk_mesh([prim], tile, facet_m)
     if prim.kind == "cylinder":
-        v, n, uv, t = _cylinder_mesh(prim.size[0], prim.size[1], tile)
+        v, n, uv, t = _cylinder_mesh(prim.size[0], prim.size[1], tile, facet_m)
     else:
-        v, n, uv, t = _sphere_mesh(prim.size[0], tile)
+        v, n, uv, t = _sphere_mesh(prim.size[0], tile, facet_m)
     r = prim.rotation()
     v, n = v @ r.T + np.asarray(prim.position, dtype=float), n @ r.T
     return v, n, uv, _orient_outward(v, n, t)
 
 
-def chunk_mesh(prims: list[Primitive], tile: float = TEXTURE_TILE_M) -> tuple[np.ndarray, ...]:
+def chunk_mesh(
+    prims: list[Primitive], tile: float = TEXTURE_TILE_M, facet_m: float = FACET_M
+) -> tuple[np.ndarray, ...]:
     """One mesh for many primitives (boxes vectorised, the round shapes one by one)."""
     boxes = [q for q in prims if q.kind == "box"]
-    parts = [primitive_mesh(q, tile) for q in prims if q.kind != "box"]
+    parts = [primitive_mesh(q, tile, facet_m) for q in prims if q.kind != "box"]
     if boxes:
         half = np.array([q.size for q in boxes], dtype=float)
         rot = np.array([q.rotation() for q in boxes])
@@ -431,7 +444,8 @@ class Renderer:
         lo, hi = [], []
         for i, ((material, _, _), prims) in enumerate(sorted(chunks.items())):
             path = os.path.join(self._tmpdir, f"chunk{i}.obj")
-            write_obj(path, *chunk_mesh(prims, _texture_tile(material)))
+            mesh = chunk_mesh(prims, _texture_tile(material), facet_width(self.image_size[1]))
+            write_obj(path, *mesh)
             if material not in textures:
                 png = _texture_file(material)
                 textures[material] = None if png is None else self._p.loadTexture(png)

@@ -63,14 +63,24 @@ def test_wall_5m_ahead_reads_5m_everywhere(renderer):
 
 @pytest.mark.parametrize("y, z", [(0.0, 0.0), (3.0, 1.0), (-5.0, -2.0), (8.0, 4.5)])
 def test_a_point_at_a_known_bearing_lands_on_the_predicted_pixel(renderer, y, z):
-    """A small ball 10 m ahead: the centroid of its pixels is the projection of its centre."""
-    renderer.load_world(world_of(Primitive("sphere", (10.0, y, z), (0.15,))))
+    """A small square plate 10 m ahead facing the camera covers exactly the pixels whose
+    centres the pinhole model puts inside its projection, at z-depth 10 m - half thickness."""
+    half, x_face = 0.2, 10.0 - 0.005
+    renderer.load_world(world_of(Primitive("box", (10.0, y, z), (0.005, half, half))))
     _, depth = renderer.render([0.0, 0.0, 0.0], np.eye(3), depth=True)
-    rows, cols = np.nonzero(depth < renderer.far)
     fx, fy, cx, cy = camera_intrinsics(SIZE, paper.FOV_DEG)
-    assert cols.mean() + 0.5 == pytest.approx(cx - fx * y / 10.0, abs=0.35)
-    assert rows.mean() + 0.5 == pytest.approx(cy - fy * z / 10.0, abs=0.35)
-    assert depth[rows, cols].min() == pytest.approx(10.0 - 0.15, abs=0.04)  # 8-facet ball
+    u_lo, u_hi = cx - fx * (y + half) / x_face, cx - fx * (y - half) / x_face
+    v_lo, v_hi = cy - fy * (z + half) / x_face, cy - fy * (z - half) / x_face
+    u = np.arange(SIZE[1]) + 0.5
+    v = np.arange(SIZE[0]) + 0.5
+    predicted = ((v_lo < v) & (v < v_hi))[:, None] & ((u_lo < u) & (u < u_hi))[None, :]
+    assert predicted.sum() >= 16
+    clear_u = np.minimum(np.abs(u - u_lo), np.abs(u - u_hi)) > 0.05  # pixel centres not on an edge
+    clear_v = np.minimum(np.abs(v - v_lo), np.abs(v - v_hi)) > 0.05
+    clear = clear_v[:, None] & clear_u[None, :]
+    hit = depth < renderer.far
+    np.testing.assert_array_equal(hit[clear], predicted[clear])
+    np.testing.assert_allclose(depth[hit], x_face, rtol=1e-3)
 
 
 def test_camera_tilts_with_the_body_or_stays_level_with_the_gimbal():
