@@ -15,11 +15,13 @@ each with its own env and hence its own pybullet client) when `workers > 1`.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import math
 import multiprocessing as mp
 import os
+import sys
 import tempfile
 import time
 import warnings
@@ -289,6 +291,22 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     return {k: row[k] for k in COLUMNS}
 
 
+@contextlib.contextmanager
+def _one_torch_thread():
+    """Batch-1 inference is fastest on one thread; on a busy machine more threads spin (measured
+    2.4 ms vs 127 ms per SB3 predict at 36x64 with two contended cores). Restored afterwards."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _worker_init() -> None:
     """One thread per worker: the workers are the parallelism (torch reads this on import)."""
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -464,8 +482,9 @@ def _execute(specs: list[TrialSpec], done: dict, out: Path, workers: int, progre
 
     try:
         if workers == 1 or len(specs) <= 1:
-            for spec in specs:
-                record(spec, run_spec(spec))
+            with _one_torch_thread():
+                for spec in specs:
+                    record(spec, run_spec(spec))
             return
         methods = mp.get_all_start_methods()
         context = mp.get_context("forkserver" if "forkserver" in methods else "spawn")

@@ -92,3 +92,22 @@ def test_parallel_matches_serial(tmp_path):
     parallel = evaluation.run_trials("apf", "PG", 3.5, out_dir=tmp_path / "b", workers=2, **kw)
     cols = ["seed", "success", "collision", "steps", "mean_displacement", "ace", "ace_eq13"]
     pd.testing.assert_frame_equal(serial[cols], parallel[cols])
+
+
+def test_sac_policy_trials(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    env = gym.make("mavca/Teleop-v0", scenario="PG", v_d=3.5, image_size=SMALL)
+    model = SAC("MultiInputPolicy", env, buffer_size=10, learning_starts=0, seed=0, device="cpu")
+    path = tmp_path / "policy.zip"
+    model.save(path)
+    env.close()
+    kw = dict(n_trials=1, seed=0, progress=False)
+    with pytest.raises(ValueError, match="does not match"):
+        evaluation.run_trials("sac", "PG", 3.5, policy=path, image_size=(72, 128), **kw)
+    from_path = evaluation.run_trials("sac", "PG", 3.5, policy=path, out_dir=tmp_path / "a", **kw)
+    from_model = evaluation.run_trials("sac", "PG", 3.5, policy=model, out_dir=tmp_path / "b", **kw)
+    cols = ["seed", "steps", "collision", "mean_displacement", "ace", "config"]
+    pd.testing.assert_frame_equal(from_path[cols], from_model[cols])  # deterministic actions
+    assert from_path.method[0] == "sac" and from_path.steps[0] >= 1
