@@ -78,6 +78,11 @@ class Collider:
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         self._manager.registerObjects(self._objects)
         self._manager.setup()
+        # python-fcl 0.7 leaks 32 bytes per CollisionObject it frees, so the probes that every
+        # query poses (a sphere, a capsule) are made once and moved, never rebuilt.
+        self._sphere_probe = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform())
+        self._capsule = fcl.Capsule(self.radius, 1.0)
+        self._capsule_probe = fcl.CollisionObject(self._capsule, fcl.Transform())
 
     def sweep(self, points: np.ndarray) -> tuple[bool, np.ndarray | None]:
         """Test the sphere swept along successive centre positions (N, 3), segment by segment.
@@ -112,17 +117,23 @@ class Collider:
 
     # --- internals ----------------------------------------------------------------------------
     def _sphere(self, position: np.ndarray) -> fcl.CollisionObject:
-        centre = np.asarray(position, dtype=float).reshape(3)
-        return fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(centre))
+        """The sphere probe, moved to `position`."""
+        self._sphere_probe.setTranslation(np.asarray(position, dtype=float).reshape(3))
+        return self._sphere_probe
 
     def _swept_sphere(self, start: np.ndarray, end: np.ndarray) -> fcl.CollisionObject:
-        """The capsule a sphere sweeps from start to end (fcl capsules lie along local z)."""
+        """The capsule probe, resized and posed to what a sphere sweeps from start to end (fcl
+        capsules lie along local z, centred)."""
         axis = end - start
         length = float(np.linalg.norm(axis))
         if length < MIN_SEGMENT:
             return self._sphere(start)
-        pose = fcl.Transform(_quaternion_z_to(axis / length), (start + end) / 2.0)
-        return fcl.CollisionObject(fcl.Capsule(self.radius, length), pose)
+        self._capsule.lz = length
+        self._capsule.computeLocalAABB()  # setTransform below bounds the object from it
+        self._capsule_probe.setTransform(
+            fcl.Transform(_quaternion_z_to(axis / length), (start + end) / 2.0)
+        )
+        return self._capsule_probe
 
     def _first_contact(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
         """Where the sphere first touches along a hit segment: bisect the swept length (the

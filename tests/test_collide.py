@@ -185,3 +185,30 @@ def test_broad_phase_agrees_with_brute_force():
             assert c.collides(p) == (nearest < 0.0)
         if nearest > 1e-3:
             assert c.distance(p) == pytest.approx(nearest, abs=1e-6)
+
+
+def test_reused_probes_follow_each_query():
+    """The capsule probe is resized per segment: a short free sweep must not leave a stale
+    bound that hides a long one, nor a long hit leave a bound that fakes a short one."""
+    c = Collider(world_of(Primitive("box", (9.0, 0.0, 0.0), (0.1, 1.0, 1.0))), R)
+    assert not c.sweep(np.array([[0.0, 0, 0], [0.01, 0, 0]]))[0]
+    assert c.sweep(np.array([[0.0, 0, 0], [10.0, 0, 0]]))[0]
+    assert not c.sweep(np.array([[0.0, 0, 0], [0.01, 0, 0]]))[0]
+    assert c.collides([8.8, 0.0, 0.0]) and not c.collides([8.0, 0.0, 0.0])
+
+
+def test_sweeps_do_not_grow_memory():
+    """python-fcl leaks 32 bytes per CollisionObject freed; sweeps reuse their probes."""
+
+    def rss_mb():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 1e6
+
+    c = Collider(world_of(UNIT_BOX), R)
+    path = np.linspace([0.0, 2.0, 0.0], [0.7, 2.0, 0.0], 5)
+    for _ in range(500):
+        c.sweep(path)
+    before = rss_mb()
+    for _ in range(10_000):
+        c.sweep(path)
+    assert rss_mb() - before < 0.5  # rebuilding 4 capsules per sweep: 1.3 MB
