@@ -22,6 +22,8 @@ import numpy as np
 
 from mavca import paper
 
+_DENSE_VOXELS = 8_000_000  # voxelise's dense-array path up to this many cells (8 MB)
+
 
 # --- Perception: V(t_i) ------------------------------------------------------------------------
 def voxelise(points: np.ndarray, voxel: float = paper.APF_VOXEL) -> np.ndarray:
@@ -32,7 +34,14 @@ def voxelise(points: np.ndarray, voxel: float = paper.APF_VOXEL) -> np.ndarray:
     keys = np.floor(pts / voxel).astype(np.int64)
     lo = keys.min(axis=0)
     span = keys.max(axis=0) - lo + 1
-    flat = np.unique(np.ravel_multi_index((keys - lo).T, span))  # 1-D unique: much faster
+    flat = np.ravel_multi_index((keys - lo).T, span)
+    size = int(np.prod(span))
+    if size <= _DENSE_VOXELS:  # a dense occupancy array beats sorting (same, sorted, result)
+        occupied = np.zeros(size, dtype=bool)
+        occupied[flat] = True
+        flat = np.flatnonzero(occupied)
+    else:
+        flat = np.unique(flat)
     return (np.stack(np.unravel_index(flat, span), axis=1) + lo + 0.5) * voxel
 
 
