@@ -14,7 +14,7 @@ import fcl
 import numpy as np
 
 from mavca import paper
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import KINDS, Primitive, World
 
 MIN_SEGMENT = 1e-9  # segments shorter than this [m] are tested as a sphere
 CONTACT_BISECTIONS = 14  # halvings of a hit segment to locate the first touch (0.7 m -> 43 um)
@@ -31,10 +31,37 @@ def primitive_geometry(prim: Primitive) -> fcl.CollisionGeometry:
     return fcl.Sphere(prim.size[0])
 
 
-def primitive_object(prim: Primitive) -> fcl.CollisionObject:
-    """The primitive as an fcl object posed in the inertial frame."""
-    pose = fcl.Transform(prim.rotation(), np.asarray(prim.position, dtype=float))
-    return fcl.CollisionObject(primitive_geometry(prim), pose)
+def _resize(geom: fcl.CollisionGeometry, prim: Primitive) -> None:
+    """Give a recycled fcl shape of the same kind the primitive's dimensions."""
+    if prim.kind == "box":
+        geom.side = [2.0 * h for h in prim.size]
+    elif prim.kind == "cylinder":
+        geom.radius, geom.lz = prim.size[0], 2.0 * prim.size[1]
+    else:
+        geom.radius = prim.size[0]
+
+
+# python-fcl 0.7 frees a CollisionObject without running its C++ destructor (32 bytes lost per
+# object), and training builds a new world of ~700 primitives every episode. So the shapes of
+# a Collider that is dropped go back to this pool, and the next Collider resizes and re-poses
+# them instead of allocating new ones.
+_POOL: dict[str, list[tuple[fcl.CollisionGeometry, fcl.CollisionObject]]] = {
+    kind: [] for kind in KINDS
+}
+
+
+def _posed_object(prim: Primitive) -> tuple[fcl.CollisionGeometry, fcl.CollisionObject]:
+    """(shape, object) for a primitive, posed in the inertial frame; recycled when possible."""
+    pool = _POOL[prim.kind]
+    if pool:
+        geom, obj = pool.pop()
+        _resize(geom, prim)
+    else:
+        geom = primitive_geometry(prim)
+        obj = fcl.CollisionObject(geom, fcl.Transform())
+    geom.computeLocalAABB()
+    obj.setTransform(fcl.Transform(prim.rotation(), np.asarray(prim.position, dtype=float)))
+    return geom, obj
 
 
 def _quaternion_z_to(direction: np.ndarray) -> np.ndarray:
@@ -74,7 +101,8 @@ class Collider:
             raise ValueError(f"radius must be positive, got {radius}")
         self.radius = float(radius)
         self.world = world
-        self._objects = [primitive_object(prim) for prim in world.primitives]
+        self._shapes = [(prim.kind, *_posed_object(prim)) for prim in world.primitives]
+        self._objects = [obj for _, _, obj in self._shapes]
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         self._manager.registerObjects(self._objects)
         self._manager.setup()
@@ -114,6 +142,12 @@ class Collider:
         if d > 0.0:
             return d
         return min(self._distance(position, signed=True), 0.0)  # GJK/EPA penetration estimate
+
+    def __del__(self) -> None:
+        """Hand the world's shapes back to the pool (see _POOL)."""
+        for kind, geom, obj in getattr(self, "_shapes", ()):
+            _POOL[kind].append((geom, obj))
+        self._shapes = []
 
     # --- internals ----------------------------------------------------------------------------
     def _sphere(self, position: np.ndarray) -> fcl.CollisionObject:

@@ -212,3 +212,36 @@ def test_sweeps_do_not_grow_memory():
     for _ in range(10_000):
         c.sweep(path)
     assert rss_mb() - before < 0.5  # rebuilding 4 capsules per sweep: 1.3 MB
+
+
+def test_recycled_shapes_take_the_new_world_geometry():
+    """Shapes of a dropped Collider are reused (python-fcl leaks freed objects): resized and
+    re-posed, they must answer for the new world only."""
+    big = Collider(world_of(Primitive("box", (0.0, 0.0, 0.0), (3.0, 3.0, 3.0))), R)
+    assert big.collides([2.5, 0.0, 0.0])
+    del big
+    for kind, size in (("box", (0.5, 0.5, 0.5)), ("cylinder", (0.5, 0.5)), ("sphere", (0.5,))):
+        small = Collider(world_of(Primitive(kind, (10.0, 0.0, 0.0), size)), R)
+        assert not small.collides([2.5, 0.0, 0.0]) and not small.collides([0.0, 0.0, 0.0])
+        assert small.collides([10.0, 0.0, 0.7]) and not small.collides([10.0, 0.0, 0.9])
+        assert small.distance([10.0, 0.0, 2.0]) == pytest.approx(1.5 - R, abs=1e-6)
+        del small
+
+
+def test_rebuilding_colliders_does_not_grow_memory():
+    def rss_mb():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 1e6
+
+    rng = np.random.default_rng(4)
+    prims = [
+        Primitive("box", tuple(rng.uniform(-10, 10, 3)), tuple(rng.uniform(0.1, 1.0, 3)))
+        for _ in range(700)
+    ]
+    world = world_of(*prims)
+    for _ in range(3):
+        Collider(world, R)
+    before = rss_mb()
+    for _ in range(60):
+        Collider(world, R)
+    assert rss_mb() - before < 0.5  # unpooled: 700 x 32 B x 60 = 1.3 MB
