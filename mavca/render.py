@@ -9,8 +9,9 @@ Why meshes written as OBJ files, and not pybullet's GEOM_BOX or in-memory vertex
 - GEOM_BOX maps a texture once onto each face whatever its size, so a 200 m wall and a 0.4 m
   chair leg would show the same pattern; our meshes carry UVs in metres (`TEXTURE_TILE_M`).
 - `createVisualShape(vertices=...)` leaks a reference to every vertex it is given (pybullet
-  3.2.7: ~5 MB per 400-box world), and a training run builds a new world every episode. An OBJ
-  file has no Python objects to leak; file caching is switched off so a rewritten file is re-read.
+  3.2.7: ~5 MB per 400-box world), and a training run builds a new world every episode. A
+  temporary OBJ file (deleted once read) has no Python objects to leak; pybullet's file cache is
+  switched off, or it would keep every world's meshes.
 - `resetSimulation` is the only call that frees visual shapes; it also drops textures, so they
   are reloaded (from the PNG cache of `mavca.worlds.materials`) at each `load_world`.
 
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import tempfile
 
 import numpy as np
@@ -415,7 +415,6 @@ class Renderer:
         self.fov_deg, self.near, self.far = float(fov_deg), float(near), float(far)
         self.body_fixed = bool(body_fixed)
         self.world: World | None = None
-        self._tmpdir = tempfile.mkdtemp(prefix="mavca-render-")
         self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         # a rewritten OBJ must be re-read, and a cache would grow by one world per episode
         self._p.setPhysicsEngineParameter(enableFileCaching=0)
@@ -442,17 +441,14 @@ class Renderer:
             chunks.setdefault((prim.material, ix, iy), []).append(prim)
         textures: dict[str, int | None] = {}
         lo, hi = [], []
-        for i, ((material, _, _), prims) in enumerate(sorted(chunks.items())):
-            path = os.path.join(self._tmpdir, f"chunk{i}.obj")
-            mesh = chunk_mesh(prims, _texture_tile(material), facet_width(self.image_size[1]))
-            write_obj(path, *mesh)
+        for (material, _, _), prims in sorted(chunks.items()):
             if material not in textures:
                 png = _texture_file(material)
                 textures[material] = None if png is None else self._p.loadTexture(png)
             texture = textures[material]
             color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
-            shape = self._p.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=color)
-            body = self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
+            mesh = chunk_mesh(prims, _texture_tile(material), facet_width(self.image_size[1]))
+            body = self._mesh_body(mesh, color)
             if texture is not None:
                 self._p.changeVisualShape(body, -1, textureUniqueId=texture)
             boxes = [q.aabb() for q in prims]
@@ -465,6 +461,17 @@ class Renderer:
         self._shown = np.ones(len(self._bodies), dtype=bool)
         self._background = np.array(SKY_RGB if world.outdoor else INDOOR_BACKGROUND_RGB, np.uint8)
         self.world = world
+
+    def _mesh_body(self, mesh: tuple[np.ndarray, ...], color: list[float]) -> int:
+        """A static body showing a mesh, through a temporary OBJ file (read once, then deleted)."""
+        fd, path = tempfile.mkstemp(prefix="mavca-", suffix=".obj")
+        os.close(fd)
+        try:
+            write_obj(path, *mesh)
+            shape = self._p.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=color)
+            return self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
+        finally:
+            os.unlink(path)
 
     def render(
         self, position: np.ndarray, rotation: np.ndarray, depth: bool = False
@@ -535,16 +542,13 @@ class Renderer:
         return rgb, buffer
 
     def close(self) -> None:
-        """Disconnect the pybullet client and delete the mesh files; safe to call twice."""
+        """Disconnect the pybullet client; safe to call twice."""
         p, self._p = getattr(self, "_p", None), None
         if p is not None:
             try:
                 p.disconnect()
             except pybullet.error:
                 pass
-        tmpdir, self._tmpdir = getattr(self, "_tmpdir", None), None
-        if tmpdir:
-            shutil.rmtree(tmpdir, ignore_errors=True)
 
     def __del__(self) -> None:
         self.close()
