@@ -416,7 +416,7 @@ class Renderer:
         self.body_fixed = bool(body_fixed)
         self.world: World | None = None
         self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        # a rewritten OBJ must be re-read, and a cache would grow by one world per episode
+        # the OBJ cache would keep every world's meshes (one world per training episode)
         self._p.setPhysicsEngineParameter(enableFileCaching=0)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
         self._clear_scene()
