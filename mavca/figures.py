@@ -133,3 +133,158 @@ def scenario_summary(scenarios: Sequence[str]):
             row[f"i_max @ {v}"] = paper.i_max_for(world.x_max, v)
         rows.append(row)
     return pd.DataFrame(rows).set_index("scenario")
+
+
+# --- Stage 04: results -----------------------------------------------------------------------
+METHOD_COLORS = {"sac": "tab:orange", "apf": "tab:purple"}  # Fig. 5's colours
+METHOD_LABELS = {"sac": "Ours (SAC)", "apf": "APF-CATF"}
+
+
+def trajectories(
+    results_dir: str,
+    scenario: str,
+    v_d: float,
+    methods: Sequence[str] = ("sac", "apf"),
+    seeds: Sequence[int] = (0,),
+    x_max: float | None = None,
+) -> Figure:
+    """Fig. 5 analogue: top and side views of a scenario with each method's trajectories.
+
+    A cross marks where a trial collided; the requested line is dashed.
+    """
+    from mavca.evaluation import load_trajectory, trajectory_path
+
+    world = make_world(scenario)
+    x_hi = x_max if x_max is not None else world.x_max + 5.0
+    fig, (top, side) = plt.subplots(
+        2, 1, figsize=(11, 5.2), gridspec_kw={"height_ratios": [1.6, 1]}, sharex=True
+    )
+    draw_world_topdown(world, top)
+    draw_world_side(world, side)
+    for method in methods:
+        for k, seed in enumerate(seeds):
+            path = trajectory_path(results_dir, method, scenario, v_d, seed)
+            if not path.exists():
+                continue
+            traj = load_trajectory(path)
+            p, color = traj["p"], METHOD_COLORS.get(method, "k")
+            label = METHOD_LABELS.get(method, method) if k == 0 else None
+            top.plot(p[:, 0], p[:, 1], color=color, lw=1.6, label=label)
+            side.plot(p[:, 0], p[:, 2], color=color, lw=1.6)
+            hit = traj["collision_point"]
+            if np.all(np.isfinite(hit)):
+                top.plot(hit[0], hit[1], "x", color=color, ms=9, mew=2.5)
+                side.plot(hit[0], hit[2], "x", color=color, ms=9, mew=2.5)
+    top.set_xlim(world.bounds[0][0], x_hi)
+    top.legend(loc="upper right", fontsize=8)
+    top.set_title(f"{scenario}, v_d = {v_d} m/s: top view", fontsize=10)
+    side.set_title("side view", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def _grouped_bars(ax, ours, paper_values, metric: str, scenarios: Sequence[str]) -> None:
+    width = 0.38
+    x = np.arange(len(scenarios))
+    for j, method in enumerate(("apf", "sac")):
+        mine = ours[ours.method == method].set_index("scenario").reindex(scenarios)[metric]
+        theirs = (
+            paper_values[paper_values.method == method]
+            .set_index("scenario")
+            .reindex(scenarios)[metric]
+        )
+        offset = (j - 0.5) * width
+        ax.bar(
+            x + offset,
+            mine,
+            width,
+            color=METHOD_COLORS[method],
+            alpha=0.85,
+            label=f"{METHOD_LABELS[method]} (ours)",
+        )
+        ax.plot(
+            x + offset, theirs, "_", color="k", ms=14, mew=2.5, label="paper" if j == 1 else None
+        )
+    ax.set_xticks(x, scenarios, fontsize=8)
+
+
+def metric_bars(summary, paper_table, metric: str = "SR", speeds=paper.EVAL_SPEEDS) -> Figure:
+    """One panel per speed: a metric per scenario for both methods, the paper's as black ticks."""
+    from mavca.worlds import SCENARIOS
+
+    fig, axes = plt.subplots(len(speeds), 1, figsize=(10, 2.3 * len(speeds)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, v in zip(axes, speeds, strict=True):
+        ours = summary[np.isclose(summary.v_d, v)]
+        theirs = paper_table[np.isclose(paper_table.v_d, v)]
+        _grouped_bars(ax, ours, theirs, metric, SCENARIOS)
+        ax.set_ylabel(f"{metric.replace('_', '-')}\nv_d = {v}")
+        if metric == "SR":
+            ax.set_ylim(0, 1.05)
+    axes[0].legend(fontsize=7, ncol=3, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+def mean_sr_lines(ci, paper_table) -> Figure:
+    """Mean SR over the scenarios against v_d, with 95 % bootstrap intervals, and the paper's."""
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    means = ci[ci.scenario == "mean"]
+    for method in ("apf", "sac"):
+        m = means[means.method == method].sort_values("v_d")
+        if len(m):
+            ax.errorbar(
+                m.v_d,
+                m.SR,
+                yerr=[m.SR - m.lo, m.hi - m.SR],
+                color=METHOD_COLORS[method],
+                marker="o",
+                capsize=4,
+                label=f"{METHOD_LABELS[method]} (ours)",
+            )
+        p = paper_table[paper_table.method == method].groupby("v_d").SR.mean()
+        ax.plot(
+            p.index,
+            p.values,
+            "--",
+            marker="s",
+            color=METHOD_COLORS[method],
+            alpha=0.6,
+            label=f"{METHOD_LABELS[method]} (paper)",
+        )
+    ax.set_xlabel("requested speed v_d [m/s]")
+    ax.set_ylabel("mean SR over 10 scenarios")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def training_curves(progress, evals=None) -> Figure:
+    """Return, episode length, held-out success rate and entropy coefficient against env steps.
+
+    progress: SB3's progress.csv as a DataFrame; evals: the held-out evaluations (timesteps,
+    success_rate), or None.
+    """
+    panels = [
+        ("rollout/ep_rew_mean", "episode return"),
+        ("rollout/ep_len_mean", "episode length [steps]"),
+        (None, "held-out success rate"),
+        ("train/ent_coef", "entropy coefficient"),
+    ]
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3))
+    steps = progress["time/total_timesteps"] if "time/total_timesteps" in progress else None
+    for ax, (col, title) in zip(axes, panels, strict=True):
+        if col is None:
+            if evals is not None and len(evals):
+                ax.plot(evals["timesteps"], evals["success_rate"], "o-", color="tab:green")
+            ax.set_ylim(-0.02, 1.02)
+        elif col in progress and steps is not None:
+            ok = progress[col].notna()
+            ax.plot(steps[ok], progress[col][ok], color="tab:blue")
+        if col == "train/ent_coef":
+            ax.set_yscale("log")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("env steps")
+    fig.tight_layout()
+    return fig
