@@ -263,8 +263,8 @@ def mean_sr_lines(ci, paper_table) -> Figure:
 def training_curves(progress, evals=None) -> Figure:
     """Return, episode length, held-out success rate and entropy coefficient against env steps.
 
-    progress: SB3's progress.csv as a DataFrame; evals: the held-out evaluations (timesteps,
-    success_rate), or None.
+    progress: SB3's progress.csv as a DataFrame; evals: the held-out evaluations (step,
+    success_rate) as eval.csv has them, or None.
     """
     panels = [
         ("rollout/ep_rew_mean", "episode return"),
@@ -277,7 +277,7 @@ def training_curves(progress, evals=None) -> Figure:
     for ax, (col, title) in zip(axes, panels, strict=True):
         if col is None:
             if evals is not None and len(evals):
-                ax.plot(evals["timesteps"], evals["success_rate"], "o-", color="tab:green")
+                ax.plot(evals["step"], evals["success_rate"], "o-", color="tab:green")
             ax.set_ylim(-0.02, 1.02)
         elif col in progress and steps is not None:
             ok = progress[col].notna()

@@ -1,0 +1,103 @@
+"""Shipped policies: what lives in data/models/<profile>/ and how a training run gets there.
+
+A shipped model folder holds `policy.zip` (an SB3 SAC model that takes the RGB frame and the
+12-d state), `profile.yaml` (the profile it was trained with), `progress.csv` (SB3's training
+log), `eval.csv` (held-out evaluations during training) and `info.json` (seed, steps, wall time,
+the commit it was trained at, which checkpoint was shipped).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+
+POLICY = "policy.zip"
+
+
+def policy_path(model_dir: str | Path) -> Path:
+    """The shipped policy file of a model folder."""
+    return Path(model_dir) / POLICY
+
+
+def has_policy(model_dir: str | Path) -> bool:
+    return policy_path(model_dir).exists()
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def ship(run_dir: str | Path, model_dir: str | Path, profile: str, which: str = "best") -> Path:
+    """Copy a finished training run's policy and logs into a model folder (atomically per file).
+
+    which: "best" ships the checkpoint that scored best on the held-out training-like corridors
+    during training (never TL/TU/FP/PG), "final" the last one.
+    """
+    if which not in ("best", "final"):
+        raise ValueError(f"which must be 'best' or 'final', got {which!r}")
+    run, dest = Path(run_dir), Path(model_dir)
+    src = run / ("best_policy.zip" if which == "best" else "policy.zip")
+    if not src.exists():
+        src = run / "policy.zip"
+    if not src.exists():
+        raise ValueError(f"{run} holds no trained policy (policy.zip); train first")
+    dest.mkdir(parents=True, exist_ok=True)
+    _copy_atomic(src, dest / POLICY)
+    logs = {
+        "profile.yaml": "profile.yaml",
+        "eval.csv": "eval.csv",
+        "logs/progress.csv": "progress.csv",
+        "train_info.json": "train_info.json",
+    }
+    for name, target in logs.items():
+        if (run / name).exists():
+            _copy_atomic(run / name, dest / target)
+    meta = {"profile": profile, "shipped": src.name, "commit": _commit()}
+    if (run / "train_info.json").exists():
+        meta.update(json.loads((run / "train_info.json").read_text()))
+    tmp = dest / "info.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, dest / "info.json")
+    return dest / POLICY
+
+
+def info(model_dir: str | Path) -> dict:
+    """The shipped model's info.json (empty if absent)."""
+    path = Path(model_dir) / "info.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def training_log(model_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame | None]:
+    """(SB3 progress.csv, held-out eval.csv or None) of a shipped model."""
+    model_dir = Path(model_dir)
+    progress = pd.read_csv(model_dir / "progress.csv")
+    evals = model_dir / "eval.csv"
+    return progress, (pd.read_csv(evals) if evals.exists() else None)
+
+
+def load(model_dir: str | Path):
+    """The shipped SB3 model, on the CPU."""
+    from stable_baselines3 import SAC
+
+    return SAC.load(policy_path(model_dir), device="cpu")
