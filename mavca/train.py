@@ -100,6 +100,7 @@ SCHEMA: dict[str, Any] = {
         "max_episode_steps": int,
         "noise_std": list,
         "noise_rho": float,
+        "apf_fraction": float,
         "grid": list,
         "depth_max": float,
         "embed_dim": int,
@@ -352,24 +353,36 @@ def tracking_action(state: np.ndarray) -> np.ndarray:
     return np.clip(u / paper.J_MAX, -1.0, 1.0)
 
 
-def collect_depth_frames(profile: dict, n_frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def collect_depth_frames(
+    profile: dict, n_frames: int, seed: int, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
 
-    The behaviour flies the line with the tracking cascade plus an AR(1) jerk perturbation of a
-    random scale per episode, so frames cover the views SAC meets: on and off the line, tilted,
-    and close to the obstacles it eventually hits (which ends the episode; a new corridor follows).
+    Each episode (a new corridor) is flown by one of two behaviours, both with an AR(1) jerk
+    perturbation of a random scale: the APF-CATF baseline (with probability `apf_fraction`; it
+    reads the ground-truth depth, so it flies deep into the corridor and past obstacles) or the
+    tracking cascade alone (which runs into what is on the line, for close-up views). Frames thus
+    cover what SAC meets: on and off the line, tilted, near and far from obstacles.
     """
+    from mavca.baseline import APFCATF
+
     pre = profile["pretrain"]
     env = gym.make(profile["env"]["id"], **env_kwargs(profile, with_depth=True))
+    apf = APFCATF()
     rng = np.random.default_rng(seed)
     h, w = profile["env"]["image_size"]
     images = np.empty((n_frames, h, w, 3), np.uint8)
     targets = np.empty((n_frames, *pre["grid"]), np.float32)
-    i, episode = 0, 0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
+    i, rho = 0, pre["noise_rho"]
     while i < n_frames:
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        use_apf = rng.random() < pre["apf_fraction"]
         sigma, noise = rng.uniform(*pre["noise_std"]), np.zeros(3)
-        rho = pre["noise_rho"]
         for _ in range(pre["max_episode_steps"]):
             images[i] = obs["image"]
             targets[i] = depth_targets(obs["depth"][None], tuple(pre["grid"]), pre["depth_max"])[0]
@@ -377,33 +390,29 @@ def collect_depth_frames(profile: dict, n_frames: int, seed: int) -> tuple[np.nd
             if i == n_frames:
                 break
             noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
-            action = np.clip(tracking_action(obs["state"]) + noise, -1.0, 1.0).astype(np.float32)
-            obs, _, terminated, truncated, _ = env.step(action)
+            base = apf.act(obs, info) if use_apf else tracking_action(obs["state"])
+            action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
                 break
-        episode += 1
+        if bar is not None:
+            bar.update(i - bar.n)
     env.close()
+    if bar is not None:
+        bar.close()
     return images, targets
 
 
-def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool = True) -> dict:
-    """Train a `DepthEncoder` on simulated frames and save it to `out_path` (+ a .json report).
-
-    Validation frames come from the last corridors flown (never seen in training). Returns the
-    report: frame counts, seconds, final train/val MSE and the val R^2 against the val mean.
-    """
-    profile = load_profile(profile)
+def fit_depth_encoder(
+    images: np.ndarray, targets: np.ndarray, profile: dict, progress: bool = False
+) -> tuple[DepthEncoder, dict]:
+    """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
+    (the last corridors flown, never trained on) validate it. Returns (encoder, report)."""
     pre = profile["pretrain"]
-    if pre is None:
-        raise ValueError(f"profile {profile['name']!r} has no 'pretrain' section")
     th.manual_seed(pre["seed"])
-    t0 = time.time()
-    images, targets = collect_depth_frames(profile, pre["n_frames"], pre["seed"])
-    t_data = time.time() - t0
     n_val = max(1, int(round(pre["val_fraction"] * len(images))))
     x, y = th.as_tensor(images), th.as_tensor(targets)
     x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
-
     encoder = DepthEncoder(
         tuple(profile["env"]["image_size"]),
         grid=tuple(pre["grid"]),
@@ -418,7 +427,7 @@ def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool =
     if progress:
         from tqdm.auto import tqdm
 
-        epochs = tqdm(epochs, desc="pretrain encoder", unit="epoch")
+        epochs = tqdm(epochs, desc="fit encoder", unit="epoch")
     history = []
     for _ in epochs:
         encoder.train()
@@ -431,23 +440,37 @@ def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool =
             loss.backward()
             optimizer.step()
             losses.append(loss.item())
-        val = _depth_mse(encoder, x_val, y_val)
-        history.append({"train_mse": float(np.mean(losses)), "val_mse": val})
+        history.append(
+            {"train_mse": float(np.mean(losses)), "val_mse": _depth_mse(encoder, x_val, y_val)}
+        )
     val_var = float(((y_val - y_val.mean(0)) ** 2).mean())
     report = {
         "n_frames": len(images),
         "n_val": n_val,
-        "data_seconds": round(t_data, 1),
-        "seconds": round(time.time() - t0, 1),
         "train_mse": history[-1]["train_mse"],
         "val_mse": history[-1]["val_mse"],
         "val_r2": 1.0 - history[-1]["val_mse"] / max(val_var, 1e-12),
         "history": history,
     }
+    return encoder.eval(), report
+
+
+def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool = True) -> dict:
+    """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
+    (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean)."""
+    profile = load_profile(profile)
+    pre = profile["pretrain"]
+    if pre is None:
+        raise ValueError(f"profile {profile['name']!r} has no 'pretrain' section")
+    t0 = time.time()
+    images, targets = collect_depth_frames(profile, pre["n_frames"], pre["seed"], progress)
+    t_data = time.time() - t0
+    encoder, report = fit_depth_encoder(images, targets, profile, progress)
+    report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_suffix(".pt.tmp")
-    save_depth_encoder(encoder.eval(), tmp, grid=pre["grid"], depth_max=pre["depth_max"])
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    save_depth_encoder(encoder, tmp, grid=pre["grid"], depth_max=pre["depth_max"])
     os.replace(tmp, out_path)
     _write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report

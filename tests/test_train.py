@@ -55,11 +55,25 @@ class FakeTeleopEnv(gym.Env):
             obs["depth"] = depth
         return obs
 
+    def _info(self, failed=False):  # what APF-CATF reads, plus the failure flags
+        return {
+            "position": self.p.copy(),
+            "reference": np.zeros(3),
+            "v_d": np.array([2.0, 0, 0]),
+            "velocity": np.zeros(3),
+            "acceleration": np.zeros(3),
+            "rotation": np.eye(3),
+            "fov_deg": 90.0,
+            "collision": False,
+            "deviation_exceeded": failed,
+        }
+
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.t, self.p = 0, self.np_random.normal(0, 0.5, 3)
-        self.column, self.distance = self.np_random.integers(0, self.size[1]), self.np_random.uniform(1, 20)
-        return self._obs(), {}
+        self.column = self.np_random.integers(0, self.size[1])
+        self.distance = self.np_random.uniform(1, 20)
+        return self._obs(), self._info()
 
     def step(self, action):
         self.t += 1
@@ -67,8 +81,7 @@ class FakeTeleopEnv(gym.Env):
         self.distance = max(0.5, self.distance - 1.0)
         failed = bool(np.linalg.norm(self.p) > 3.0)
         reward = -25.0 if failed else 1.0 - float(np.linalg.norm(self.p)) / 3
-        info = {"collision": False, "deviation_exceeded": failed}
-        return self._obs(), reward, failed, (not failed) and self.t >= 25, info
+        return self._obs(), reward, failed, (not failed) and self.t >= 25, self._info(failed)
 
 
 gym.register(FAKE_ID, entry_point=FakeTeleopEnv)
@@ -187,6 +200,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
         "smoke",
         pretrain={
             "n_frames": 600,
+            "max_episode_steps": 5,  # many episodes: many column positions
             "epochs": 30,
             "grid": [1, 8],
             "embed_dim": 16,

@@ -47,6 +47,7 @@ pretrain:
   max_episode_steps: 100
   noise_std: [0.2, 1.0]         # AR(1) jerk perturbation std range (action units)
   noise_rho: 0.9
+  apf_fraction: 0.7             # episodes flown by APF-CATF (else tracking only)
   grid: [4, 8]                  # coarse depth target: rows x cols of per-cell min depth
   depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
   embed_dim: 64

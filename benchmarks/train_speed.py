@@ -1,0 +1,91 @@
+"""Training speed per profile: env (collection) time vs gradient-step time.
+
+    python benchmarks/train_speed.py [--profiles smoke cpu] [--env-steps 500] [--grad-steps 50]
+    python benchmarks/train_speed.py --profiles paper --env-steps 20 --grad-steps 2   # slow on CPU
+
+For each profile it builds the training envs and the SAC model exactly as `mavca.train` does
+(for "pretrained" with an untrained encoder of the same architecture: speed does not depend on
+the weights), then times
+  - collection: SB3's own loop (policy inference + env steps + resets + buffer writes), with
+    learning disabled, in ms per transition;
+  - one gradient step at the profile's batch size, in ms;
+and predicts the training throughput from the profile's update-to-data ratio
+gradient_steps / (train_freq * n_envs). The replay buffer is shrunk to what the run needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch as th
+
+from mavca import train as T
+from mavca.policy import DepthEncoder
+
+
+def measure(name: str, env_steps: int, grad_steps: int) -> dict:
+    """Time collection and gradient steps for one profile; return the numbers."""
+    profile = T.load_profile(name)
+    th.set_num_threads(profile["torch_threads"])
+    s = profile["sac"]
+    n_envs = profile["env"]["n_envs"]
+    s["buffer_size"] = max(env_steps + n_envs, s["batch_size"]) + n_envs
+    s["learning_starts"] = 10**9  # collection only
+
+    venv = T.make_vec_env(profile)
+    if profile["policy"]["extractor"] == "pretrained":
+        pre = profile["pretrain"]
+        encoder = DepthEncoder(
+            tuple(profile["env"]["image_size"]),
+            tuple(pre["grid"]),
+            tuple(pre["channels"]),
+            tuple(pre["kernels"]),
+            tuple(pre["strides"]),
+            pre["embed_dim"],
+        )
+        venv = T.EncodeObservations(venv, encoder)
+    model = T._new_model(profile, venv)
+
+    model.learn(n_envs * 2)  # warm-up: first resets, worker start-up
+    t0 = time.perf_counter()
+    model.learn(env_steps, reset_num_timesteps=False)
+    collect_s = (time.perf_counter() - t0) / env_steps
+    model.train(1, batch_size=s["batch_size"])  # warm-up
+    t0 = time.perf_counter()
+    model.train(grad_steps, batch_size=s["batch_size"])
+    grad_s = (time.perf_counter() - t0) / grad_steps
+    venv.close()
+
+    updates_per_transition = s["gradient_steps"] / (s["train_freq"] * n_envs)
+    per_step = collect_s + updates_per_transition * grad_s
+    return {
+        "profile": name,
+        "n_envs": n_envs,
+        "batch": s["batch_size"],
+        "updates/step": updates_per_transition,
+        "collect ms/step": 1e3 * collect_s,
+        "grad ms/update": 1e3 * grad_s,
+        "steps/s": 1.0 / per_step,
+        "grad share": updates_per_transition * grad_s / per_step,
+        "hours for total_steps": profile["total_steps"] * per_step / 3600,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profiles", nargs="+", default=["smoke", "cpu"], choices=T.PROFILE_NAMES)
+    parser.add_argument("--env-steps", type=int, default=500, help="timed transitions")
+    parser.add_argument("--grad-steps", type=int, default=50, help="timed gradient steps")
+    args = parser.parse_args()
+    rows = [measure(p, args.env_steps, args.grad_steps) for p in args.profiles]
+    keys = list(rows[0])
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for row in rows:
+        cells = [f"{v:.3g}" if isinstance(v, float) else str(v) for v in row.values()]
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
