@@ -157,7 +157,7 @@ def trajectories(
     world = make_world(scenario)
     x_hi = x_max if x_max is not None else world.x_max + 5.0
     fig, (top, side) = plt.subplots(
-        2, 1, figsize=(11, 5.2), gridspec_kw={"height_ratios": [1.6, 1]}, sharex=True
+        2, 1, figsize=(11, 5.6), gridspec_kw={"height_ratios": [1.6, 1]}
     )
     draw_world_topdown(world, top)
     draw_world_side(world, side)
@@ -175,7 +175,9 @@ def trajectories(
             if np.all(np.isfinite(hit)):
                 top.plot(hit[0], hit[1], "x", color=color, ms=9, mew=2.5)
                 side.plot(hit[0], hit[2], "x", color=color, ms=9, mew=2.5)
-    top.set_xlim(world.bounds[0][0], x_hi)
+    for ax in (top, side):
+        ax.set_aspect("auto")
+        ax.set_xlim(world.bounds[0][0], x_hi)
     top.legend(loc="upper right", fontsize=8)
     top.set_title(f"{scenario}, v_d = {v_d} m/s: top view", fontsize=10)
     side.set_title("side view", fontsize=10)
