@@ -10,7 +10,11 @@ start offset y_n and the jerk noise are fixed by the seed. Each trial leaves
   point (NaN if none); APF runs add dist_min and whether the AVCFFF branch was active.
 
 A rerun skips the seeds already in the CSV. Trials run in worker processes (spawn/forkserver,
-each with its own env and hence its own pybullet client) when `workers > 1`.
+each with its own env and hence its own pybullet client) when `workers > 1`; a script that
+does so needs the usual `if __name__ == "__main__":` guard (notebooks do not).
+
+>>> df = run_trials("apf", "PG", 3.5, n_trials=10, workers=2)
+>>> metrics.summarize(df)[["SR", "S_DOD", "ACE"]]
 """
 
 from __future__ import annotations
