@@ -284,12 +284,17 @@ def _env_and_controller(spec: TrialSpec):
     return _CACHE["env"], _CACHE["controller"]
 
 
+def _compact(a: np.ndarray) -> np.ndarray:
+    return a.astype(np.float32) if a.dtype == np.float64 else a
+
+
 def run_spec(spec: TrialSpec) -> dict[str, Any]:
     """Fly one trial, save its trajectory, return its CSV row (run in a worker or in-process)."""
     env, controller = _env_and_controller(spec)
     fields, traj = fly_trial(env, controller, spec.seed)
     target = trajectory_path(spec.out_dir, spec.label, spec.scenario, spec.v_d, spec.seed)
-    metrics._atomic_savez(target, **traj)
+    # float32 halves what is committed; positions stay exact to ~10 um over 200 m.
+    metrics._atomic_savez(target, **{k: _compact(v) for k, v in traj.items()})
     row = dict(method=spec.label, scenario=spec.scenario, v_d=spec.v_d, trial=spec.trial)
     row.update(seed=spec.seed, d_opt=spec.d_opt, config=spec.config, **fields)
     return {k: row[k] for k in COLUMNS}
