@@ -82,6 +82,16 @@ def ship(run_dir: str | Path, model_dir: str | Path, profile: str, which: str = 
     return dest / POLICY
 
 
+def merged_progress(run_dir: str | Path) -> pd.DataFrame | None:
+    """SB3's progress.csv of every segment of a (resumed) run, logs/from_<step>/, in order."""
+    parts = sorted(
+        Path(run_dir).glob("logs/from_*/progress.csv"),
+        key=lambda p: int(p.parent.name.split("_")[1]),
+    )
+    frames = [pd.read_csv(p) for p in parts if p.stat().st_size > 0]
+    return pd.concat(frames, ignore_index=True) if frames else None
+
+
 def info(model_dir: str | Path) -> dict:
     """The shipped model's info.json (empty if absent)."""
     path = Path(model_dir) / "info.json"
