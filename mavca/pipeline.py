@@ -49,24 +49,34 @@ def check_stage(stage: str) -> str:
     raise ValueError(f"unknown stage {stage!r}; valid stages: {', '.join(STAGES)}")
 
 
-def paths(profile: str) -> dict[str, Path]:
-    """Where a profile's outputs live (relative to the repository root)."""
+def paths(profile: str, out_root: str | Path = ROOT) -> dict[str, Path]:
+    """Where a profile's outputs live: under the repository root unless `out_root` says else.
+
+    The shipped policy of a profile is read from (and, on --retrain, written to) `models`.
+    """
+    out = Path(out_root).resolve()
     return {
-        "results": ROOT / "data" / "results" / profile,
-        "tables": ROOT / "data" / "tables" / profile,
-        "models": ROOT / "data" / "models" / profile,
-        "runs": ROOT / "runs" / profile,
-        "figures": ROOT / "figures" / profile,
-        "executed": ROOT / "notebooks" / "executed" / profile,
-        "stamps": ROOT / "data" / "stamps" / profile,
+        "results": out / "data" / "results" / profile,
+        "tables": out / "data" / "tables" / profile,
+        "models": out / "data" / "models" / profile,
+        "runs": out / "runs" / profile,
+        "figures": out / "figures" / profile,
+        "executed": out / "notebooks" / "executed" / profile,
+        "stamps": out / "data" / "stamps" / profile,
     }
 
 
-def stage_parameters(profile: str, stage: str, retrain: bool = False) -> dict:
+def _rel(path: Path) -> str:
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def stage_parameters(
+    profile: str, stage: str, retrain: bool = False, out_root: str | Path = ROOT
+) -> dict:
     """The notebook parameters of one stage: the profile's values plus the output paths."""
     spec = yaml.safe_load((ROOT / "mavca" / "profiles" / f"{profile}.yaml").read_text())
     params = dict(spec.get("pipeline", {}).get(stage.split("_", 1)[1], {}))
-    params.update({k: str(v.relative_to(ROOT)) for k, v in paths(profile).items()})
+    params.update({k: _rel(v) for k, v in paths(profile, out_root).items()})
     params["profile"] = profile
     if stage == "01_train":
         params["retrain"] = bool(retrain) or bool(params.get("retrain", False))
@@ -82,14 +92,14 @@ def _sources_hash() -> str:
     return h.hexdigest()
 
 
-def stage_key(profile: str, stage: str, params: dict, sources: str) -> str:
+def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path) -> str:
     """The hash that decides whether a stage is up to date."""
     h = hashlib.sha256()
     h.update((ROOT / "notebooks" / f"{stage}.ipynb").read_bytes())
     h.update(json.dumps(params, sort_keys=True).encode())
     h.update(sources.encode())
     for dep in DEPENDS[stage]:
-        stamp = paths(profile)["stamps"] / f"{dep}.json"
+        stamp = stamps / f"{dep}.json"
         h.update(stamp.read_bytes() if stamp.exists() else b"missing")
     return h.hexdigest()
 
@@ -101,18 +111,27 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def run(profile: str = "cpu", retrain: bool = False, only: str | None = None) -> None:
-    """Run the stages of a profile in order, skipping those whose stamp is current."""
+def run(
+    profile: str = "cpu",
+    retrain: bool = False,
+    only: str | None = None,
+    out_root: str | Path = ROOT,
+) -> list[str]:
+    """Run the stages of a profile in order, skipping those whose stamp is current.
+
+    Returns the stages that ran (not skipped).
+    """
     import papermill as pm
 
     check_profile(profile)
     stages = [check_stage(only)] if only else list(STAGES)
-    where = paths(profile)
+    where = paths(profile, out_root)
+    ran = []
     sources = _sources_hash()
     t_start = time.time()
     for stage in stages:
-        params = stage_parameters(profile, stage, retrain)
-        key = stage_key(profile, stage, params, sources)
+        params = stage_parameters(profile, stage, retrain, out_root)
+        key = stage_key(profile, stage, params, sources, where["stamps"])
         stamp = where["stamps"] / f"{stage}.json"
         executed = where["executed"] / f"{stage}.ipynb"
         if stamp.exists() and executed.exists() and json.loads(stamp.read_text())["key"] == key:
@@ -133,11 +152,13 @@ def run(profile: str = "cpu", retrain: bool = False, only: str | None = None) ->
         os.replace(tmp, executed)
         elapsed = time.time() - t0
         _write_atomic(stamp, json.dumps({"key": key, "seconds": round(elapsed, 1)}, indent=1))
-        print(f"[{stage}] done in {elapsed:.0f} s -> {executed.relative_to(ROOT)}", flush=True)
+        ran.append(stage)
+        print(f"[{stage}] done in {elapsed:.0f} s -> {_rel(executed)}", flush=True)
     print(f"\nfinished in {time.time() - t_start:.0f} s")
-    print(f"  tables:    {where['tables'].relative_to(ROOT)}/")
-    print(f"  figures:   {where['figures'].relative_to(ROOT)}/")
-    print(f"  notebooks: {where['executed'].relative_to(ROOT)}/")
+    print(f"  tables:    {_rel(where['tables'])}/")
+    print(f"  figures:   {_rel(where['figures'])}/")
+    print(f"  notebooks: {_rel(where['executed'])}/")
+    return ran
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -147,6 +168,7 @@ def main(argv: list[str] | None = None) -> None:
         "--retrain", action="store_true", help="train instead of using the shipped policy"
     )
     parser.add_argument("--only", default=None, help=f"run one stage: {', '.join(STAGES)}")
+    parser.add_argument("--out-root", default=str(ROOT), help="where data/, figures/ are written")
     args = parser.parse_args(argv)
     try:
         check_profile(args.profile)
@@ -154,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
             check_stage(args.only)
     except ValueError as err:
         parser.error(str(err))
-    run(args.profile, args.retrain, args.only)
+    run(args.profile, args.retrain, args.only, args.out_root)
 
 
 if __name__ == "__main__":

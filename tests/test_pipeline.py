@@ -1,0 +1,53 @@
+"""The pipeline: argument checking, and the smoke profile end to end through papermill."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mavca import pipeline
+
+
+@pytest.mark.parametrize("bad", ["fast", "", "CPU"])
+def test_unknown_profile_names_the_valid_ones(bad):
+    with pytest.raises(ValueError, match="smoke, cpu, paper"):
+        pipeline.check_profile(bad)
+
+
+def test_stage_names():
+    assert pipeline.check_stage("02") == "02_evaluate"
+    assert pipeline.check_stage("3") == "03_tables"
+    assert pipeline.check_stage("figures") == "04_figures"
+    with pytest.raises(ValueError, match="00_environments, 01_train"):
+        pipeline.check_stage("05")
+
+
+def test_cli_rejects_bad_arguments():
+    for args in (["--profile", "nope"], ["--only", "plots"]):
+        out = subprocess.run(
+            [sys.executable, "-m", "mavca.pipeline", *args], capture_output=True, text=True
+        )
+        assert out.returncode == 2 and "valid" in out.stderr
+
+
+def test_every_profile_gives_every_stage_its_parameters():
+    for profile in pipeline.PROFILES:
+        for stage in pipeline.STAGES:
+            params = pipeline.stage_parameters(profile, stage)
+            assert params["profile"] == profile and params["figures"].endswith(profile)
+
+
+def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
+    ran = pipeline.run("smoke", out_root=tmp_path)
+    assert ran == list(pipeline.STAGES)
+    where = pipeline.paths("smoke", tmp_path)
+    for stage in pipeline.STAGES:
+        executed = json.loads((where["executed"] / f"{stage}.ipynb").read_text())
+        assert executed["metadata"]["papermill"]["parameters"]["profile"] == "smoke"
+    assert (where["tables"] / "table1.md").read_text().count("|") > 10
+    assert (where["figures"] / "fig3_scenarios.png").stat().st_size > 10_000
+    assert (where["figures"] / "sr_bars.png").exists()
+    assert (where["models"] / "policy.zip").exists()
+    assert pipeline.run("smoke", out_root=tmp_path) == []  # nothing changed: all skipped
+    assert pipeline.run("smoke", only="03", out_root=tmp_path) == []
