@@ -99,9 +99,13 @@ def info(model_dir: str | Path) -> dict:
 
 
 def training_log(model_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame | None]:
-    """(SB3 progress.csv, held-out eval.csv or None) of a shipped model."""
+    """(SB3 progress.csv, held-out eval.csv or None) of a shipped model.
+
+    progress is empty when training ended before SB3 logged a first episode (a smoke run).
+    """
     model_dir = Path(model_dir)
-    progress = pd.read_csv(model_dir / "progress.csv")
+    path = model_dir / "progress.csv"
+    progress = pd.read_csv(path) if path.exists() else pd.DataFrame()
     evals = model_dir / "eval.csv"
     return progress, (pd.read_csv(evals) if evals.exists() else None)
 

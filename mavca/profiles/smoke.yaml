@@ -59,3 +59,13 @@ pretrain:
   learning_rate: 1.0e-3
   val_fraction: 0.2
   seed: 0
+
+# Notebook parameters of ./reproduce.sh --profile smoke (mavca.pipeline): the whole pipeline in
+# minutes, to prove it runs; its numbers mean nothing.
+pipeline:
+  environments: {image_size: [36, 64], scenarios: [TL1, PG]}
+  train: {retrain: true, seed: 0}
+  evaluate: {methods: [apf, sac], scenarios: [PG], speeds: [3.5], n_trials: 2, workers: 2,
+             apf_image_size: [36, 64]}
+  tables: {n_boot: 200}
+  figures: {indoor: TL1, outdoor: PG, fig5_speed: 3.5, fig5_seeds: [0, 1]}
