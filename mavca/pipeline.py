@@ -75,9 +75,18 @@ def stage_parameters(
 ) -> dict:
     """The notebook parameters of one stage: the profile's values plus the output paths."""
     spec = yaml.safe_load((ROOT / "mavca" / "profiles" / f"{profile}.yaml").read_text())
+    import papermill as pm
+
+    declared = pm.inspect_notebook(str(ROOT / "notebooks" / f"{stage}.ipynb"))
     params = dict(spec.get("pipeline", {}).get(stage.split("_", 1)[1], {}))
-    params.update({k: _rel(v) for k, v in paths(profile, out_root).items()})
-    params["profile"] = profile
+    unknown = sorted(set(params) - set(declared))
+    if unknown:
+        raise ValueError(
+            f"profile {profile!r} gives {stage} unknown parameters {unknown}; "
+            f"valid: {sorted(declared)}"
+        )
+    where = {k: _rel(v) for k, v in paths(profile, out_root).items() if k in declared}
+    params.update(where, profile=profile)
     if stage == "01_train":
         params["retrain"] = bool(retrain) or bool(params.get("retrain", False))
     return params

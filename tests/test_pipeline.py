@@ -35,7 +35,25 @@ def test_every_profile_gives_every_stage_its_parameters():
     for profile in pipeline.PROFILES:
         for stage in pipeline.STAGES:
             params = pipeline.stage_parameters(profile, stage)
-            assert params["profile"] == profile and params["figures"].endswith(profile)
+            assert params["profile"] == profile
+            assert all(
+                v.endswith(profile) for k, v in params.items() if k in ("figures", "results")
+            )
+
+
+def test_a_parameter_the_notebook_does_not_declare_is_an_error(monkeypatch):
+    import yaml
+
+    real = yaml.safe_load
+
+    def with_typo(text):
+        spec = real(text)
+        spec.setdefault("pipeline", {}).setdefault("evaluate", {})["n_trails"] = 3
+        return spec
+
+    monkeypatch.setattr(yaml, "safe_load", with_typo)
+    with pytest.raises(ValueError, match="n_trails.*valid:.*n_trials"):
+        pipeline.stage_parameters("cpu", "02_evaluate")
 
 
 def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
