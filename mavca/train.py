@@ -779,6 +779,7 @@ def train(
         raise ValueError(
             f"{out_dir} already holds a training run; pass resume=True or use another out_dir"
         )
+    t_start = time.time()
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile, sort_keys=False))
     th.set_num_threads(profile["torch_threads"])
@@ -809,6 +810,7 @@ def train(
         model.load_replay_buffer(ckpt_dir / latest["buffer"])
     else:
         model = _new_model(profile, venv)
+    first_step = model.num_timesteps
     model.set_logger(
         configure(str(out_dir / "logs" / f"from_{model.num_timesteps}"), ["csv", "tensorboard"])
     )
@@ -836,7 +838,33 @@ def train(
         if encoder is not None:
             deployable = export_pixel_policy(trained, encoder, image_space, profile)
         _save_atomic(deployable, path)
+    _write_train_info(out_dir, profile, first_step, model.num_timesteps, time.time() - t_start)
     return out_dir / "policy.zip"
+
+
+def _write_train_info(out_dir: Path, profile: dict, first: int, last: int, seconds: float) -> None:
+    """train_info.json: seed, steps, wall time summed over resumed segments, best evaluation,
+    the encoder's pre-training report."""
+    path = out_dir / "train_info.json"
+    segments = json.loads(path.read_text())["segments"] if path.is_file() else []
+    segments.append({"from_step": first, "to_step": last, "seconds": round(seconds, 1)})
+    rows = read_eval_csv(out_dir / "eval.csv")
+    best = max(reversed(rows), key=lambda r: r["success_rate"], default=None)  # the kept one
+    encoder_report = out_dir / "encoder.json"
+    info = {
+        "seed": profile["seed"],
+        "total_steps": profile["total_steps"],
+        "num_timesteps": last,
+        "wall_seconds": round(sum(s["seconds"] for s in segments), 1),
+        "segments": segments,
+        "torch_threads": profile["torch_threads"],
+        "n_envs": profile["env"]["n_envs"],
+        "best_eval": best,
+    }
+    if encoder_report.is_file():
+        report = json.loads(encoder_report.read_text())
+        info["encoder"] = {k: v for k, v in report.items() if k != "history"}
+    _write_atomic(path, json.dumps(info, indent=1))
 
 
 def _new_model(profile: dict, venv: VecEnv) -> SAC:
@@ -883,7 +911,10 @@ def read_eval_csv(path: Path) -> list[dict]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    for row in rows:
+        row["step"] = int(row["step"])
+    return rows
 
 
 def _write_eval_csv(path: Path, rows: list[dict]) -> None:

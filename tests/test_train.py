@@ -261,7 +261,10 @@ def test_resume_continues_with_the_same_step_count_and_buffer(tmp_path):
     model.load_replay_buffer(run / "checkpoints" / latest["buffer"])
     assert model.num_timesteps == 300 and model.replay_buffer.size() == 300  # 200 kept + 100 new
     assert (run / "logs" / "from_200" / "progress.csv").is_file()
-    assert [int(r["step"]) for r in T.read_eval_csv(run / "eval.csv")] == [100, 200, 300]
+    assert [r["step"] for r in T.read_eval_csv(run / "eval.csv")] == [100, 200, 300]
+    info = json.loads((run / "train_info.json").read_text())
+    assert info["num_timesteps"] == 300
+    assert [(s["from_step"], s["to_step"]) for s in info["segments"]] == [(0, 200), (200, 300)]
 
 
 def test_compact_pixel_sac_on_fake_env(tmp_path):
