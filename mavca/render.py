@@ -547,7 +547,7 @@ class Renderer:
         if p is not None:
             try:
                 p.disconnect()
-            except pybullet.error:
+            except Exception:  # already gone; at interpreter exit even `pybullet` may be None
                 pass
 
     def __del__(self) -> None:
