@@ -3,9 +3,9 @@
 # the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features.
 name: cpu
 seed: 0
-total_steps: 300000
+total_steps: 150000             # held-out SR peaks from ~20k steps on; best checkpoint shipped
 torch_threads: 1
-checkpoint_freq: 25000
+checkpoint_freq: 10000
 memory_fraction: 0.5            # the replay buffer may take at most this share of free memory
 
 env:
@@ -26,7 +26,7 @@ policy:
 
 sac:
   learning_rate: 3.0e-4
-  buffer_size: 300000           # features are 76 float32: ~0.2 GB
+  buffer_size: 300000           # features are 76 float32: 0.2 GB
   batch_size: 256               # as the paper
   learning_starts: 5000
   train_freq: 1
@@ -38,7 +38,7 @@ sac:
   optimize_memory_usage: false
 
 eval:
-  freq: 25000
+  freq: 10000                   # SAC's held-out SR oscillates: evaluate often, keep the best
   n_worlds: 10                  # held-out training-like corridors (not TL1-TL4)
   first_seed: 1000000
   eval_noise: true
