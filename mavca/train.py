@@ -58,6 +58,7 @@ from mavca.policy import (
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 PROFILE_NAMES = ("smoke", "cpu", "paper")
 VEC_ENVS = ("dummy", "subproc")
+DEVICES = ("cpu", "cuda", "auto")  # torch device of the SAC networks ("auto": cuda if present)
 DRIVERS = (*ENCODER_DRIVERS, "separate")
 MAVCA_ENV = "mavca/Teleop-v0"  # "separate": one encoder each (SB3's default)
 
@@ -68,6 +69,7 @@ SCHEMA: dict[str, Any] = {
     "seed": int,
     "total_steps": int,
     "torch_threads": int,
+    "device": str,
     "checkpoint_freq": int,
     "memory_fraction": float,
     "env": {
@@ -144,6 +146,7 @@ def check_profile(spec: dict) -> None:
     _choice(p["policy"]["extractor"], tuple(EXTRACTORS), "policy.extractor")
     _choice(p["policy"]["encoder_driver"], DRIVERS, "policy.encoder_driver")
     _choice(p["env"]["vec_env"], VEC_ENVS, "env.vec_env")
+    _choice(p["device"], DEVICES, "device")
     for key in ("total_steps", "torch_threads", "checkpoint_freq"):
         _positive(p[key], key)
     for key in ("n_envs",):
@@ -806,7 +809,7 @@ def train(
         encoder = load_depth_encoder(encoder_path)
         venv = EncodeObservations(venv, encoder)
     if latest is not None:
-        model = SAC.load(ckpt_dir / latest["model"], env=venv, device="cpu")
+        model = SAC.load(ckpt_dir / latest["model"], env=venv, device=profile["device"])
         model.load_replay_buffer(ckpt_dir / latest["buffer"])
     else:
         model = _new_model(profile, venv)
@@ -877,7 +880,7 @@ def _new_model(profile: dict, venv: VecEnv) -> SAC:
         venv,
         policy_kwargs=kwargs,
         seed=profile["seed"],
-        device="cpu",
+        device=profile["device"],
         verbose=0,
         **sac_kwargs(profile),
     )

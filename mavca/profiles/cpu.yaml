@@ -5,6 +5,7 @@ name: cpu
 seed: 0
 total_steps: 150000             # held-out SR peaks from ~20k steps on; best checkpoint shipped
 torch_threads: 1
+device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 10000
 memory_fraction: 0.5            # the replay buffer may take at most this share of free memory
 

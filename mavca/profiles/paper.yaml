@@ -6,6 +6,7 @@ name: paper
 seed: 0
 total_steps: 1000000
 torch_threads: 4
+device: auto                    # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 50000
 memory_fraction: 0.9            # the replay buffer may take at most this share of free memory
 

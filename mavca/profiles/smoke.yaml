@@ -4,6 +4,7 @@ name: smoke
 seed: 0
 total_steps: 300
 torch_threads: 1
+device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 200
 memory_fraction: 0.5            # the replay buffer may take at most this share of free memory
 
