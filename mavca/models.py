@@ -48,11 +48,18 @@ def _commit() -> str:
         return "unknown"
 
 
-def ship(run_dir: str | Path, model_dir: str | Path, profile: str, which: str = "best") -> Path:
+def ship(
+    run_dir: str | Path,
+    model_dir: str | Path,
+    profile: str,
+    which: str = "best",
+    commit: str | None = None,
+) -> Path:
     """Copy a finished training run's policy and logs into a model folder (atomically per file).
 
     which: "best" ships the checkpoint that scored best on the held-out training-like corridors
-    during training (never TL/TU/FP/PG), "final" the last one.
+    during training (never TL/TU/FP/PG), "final" the last one. commit: the commit the run was
+    trained at (default: the current one, right for a run that just finished).
     """
     if which not in ("best", "final"):
         raise ValueError(f"which must be 'best' or 'final', got {which!r}")
@@ -64,16 +71,15 @@ def ship(run_dir: str | Path, model_dir: str | Path, profile: str, which: str = 
         raise ValueError(f"{run} holds no trained policy (policy.zip); train first")
     dest.mkdir(parents=True, exist_ok=True)
     _copy_atomic(src, dest / POLICY)
-    logs = {
-        "profile.yaml": "profile.yaml",
-        "eval.csv": "eval.csv",
-        "logs/progress.csv": "progress.csv",
-        "train_info.json": "train_info.json",
-    }
-    for name, target in logs.items():
+    for name in ("profile.yaml", "eval.csv", "train_info.json"):
         if (run / name).exists():
-            _copy_atomic(run / name, dest / target)
-    meta = {"profile": profile, "shipped": src.name, "commit": _commit()}
+            _copy_atomic(run / name, dest / name)
+    progress = merged_progress(run)
+    if progress is not None:
+        tmp = dest / "progress.csv.tmp"
+        progress.to_csv(tmp, index=False)
+        os.replace(tmp, dest / "progress.csv")
+    meta = {"profile": profile, "shipped": src.name, "commit": commit or _commit()}
     if (run / "train_info.json").exists():
         meta.update(json.loads((run / "train_info.json").read_text()))
     tmp = dest / "info.json.tmp"

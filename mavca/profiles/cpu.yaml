@@ -3,7 +3,7 @@
 # the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features.
 name: cpu
 seed: 0
-total_steps: 150000             # held-out SR peaks from ~20k steps on; best checkpoint shipped
+total_steps: 100000             # the shipped run: best held-out checkpoint (70k) is shipped
 torch_threads: 1
 device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 10000
