@@ -145,6 +145,8 @@ class Collider:
 
     def __del__(self) -> None:
         """Hand the world's shapes back to the pool (see _POOL)."""
+        if _POOL is None:  # interpreter shutdown: module globals are already gone
+            return
         for kind, geom, obj in getattr(self, "_shapes", ()):
             _POOL[kind].append((geom, obj))
         self._shapes = []

@@ -83,7 +83,7 @@ class TeleopEnv(gym.Env):
         body_fixed_camera: bool = paper.CAMERA_BODY_FIXED,
     ) -> None:
         self.scenario = "custom" if world is not None else check_scenario(scenario)
-        self.speed = _check_speed(v_d)
+        self.speed = check_speed(v_d)
         self.image_size = _check_image_size(image_size)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -243,7 +243,8 @@ def _sweep_points(start: dynamics.MAVState, u: np.ndarray) -> np.ndarray:
     return start.p + start.v * ts + start.a * ts**2 / 2.0 + u * ts**3 / 6.0
 
 
-def _check_speed(v_d: float) -> float:
+def check_speed(v_d: float) -> float:
+    """v_d as a float, or ValueError: it must be a finite positive speed."""
     try:
         speed = float(v_d)
     except (TypeError, ValueError):

@@ -22,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import itertools
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -107,15 +106,10 @@ def check_scenario(scenario: str) -> str:
 
 
 def check_speed(v_d: float) -> float:
-    try:
-        speed = float(v_d)
-    except (TypeError, ValueError):
-        speed = math.nan
-    if not math.isfinite(speed) or speed <= 0:
-        raise ValueError(
-            f"v_d must be a positive speed in m/s (the paper's: {paper.EVAL_SPEEDS}), got {v_d!r}"
-        )
-    return speed
+    """A requested speed, as the env accepts it (finite, positive), or ValueError."""
+    from mavca.envs import check_speed as env_check_speed
+
+    return env_check_speed(v_d)
 
 
 # --- Files ---------------------------------------------------------------------------------
