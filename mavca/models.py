@@ -9,12 +9,12 @@ the commit it was trained at, which checkpoint was shipped).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import pandas as pd
+
+from mavca.atomic import copy_atomic, write_atomic
 
 POLICY = "policy.zip"
 
@@ -26,12 +26,6 @@ def policy_path(model_dir: str | Path) -> Path:
 
 def has_policy(model_dir: str | Path) -> bool:
     return policy_path(model_dir).exists()
-
-
-def _copy_atomic(src: Path, dst: Path) -> None:
-    tmp = dst.with_name(dst.name + ".tmp")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
 
 
 def _commit() -> str:
@@ -70,21 +64,17 @@ def ship(
     if not src.exists():
         raise ValueError(f"{run} holds no trained policy (policy.zip); train first")
     dest.mkdir(parents=True, exist_ok=True)
-    _copy_atomic(src, dest / POLICY)
+    copy_atomic(src, dest / POLICY)
     for name in ("profile.yaml", "eval.csv", "train_info.json"):
         if (run / name).exists():
-            _copy_atomic(run / name, dest / name)
+            copy_atomic(run / name, dest / name)
     progress = merged_progress(run)
     if progress is not None:
-        tmp = dest / "progress.csv.tmp"
-        progress.to_csv(tmp, index=False)
-        os.replace(tmp, dest / "progress.csv")
+        write_atomic(dest / "progress.csv", progress.to_csv(index=False))
     meta = {"profile": profile, "shipped": src.name, "commit": commit or _commit()}
     if (run / "train_info.json").exists():
         meta.update(json.loads((run / "train_info.json").read_text()))
-    tmp = dest / "info.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1))
-    os.replace(tmp, dest / "info.json")
+    write_atomic(dest / "info.json", json.dumps(meta, indent=1))
     return dest / POLICY
 
 

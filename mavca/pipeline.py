@@ -21,6 +21,8 @@ from pathlib import Path
 
 import yaml
 
+from mavca.atomic import write_atomic
+
 ROOT = Path(__file__).resolve().parent.parent
 PROFILES = ("smoke", "cpu", "paper")
 STAGES = ("00_environments", "01_train", "02_evaluate", "03_tables", "04_figures")
@@ -113,13 +115,6 @@ def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def run(
     profile: str = "cpu",
     retrain: bool = False,
@@ -160,7 +155,7 @@ def run(
         )
         os.replace(tmp, executed)
         elapsed = time.time() - t0
-        _write_atomic(stamp, json.dumps({"key": key, "seconds": round(elapsed, 1)}, indent=1))
+        write_atomic(stamp, json.dumps({"key": key, "seconds": round(elapsed, 1)}, indent=1))
         ran.append(stage)
         print(f"[{stage}] done in {elapsed:.0f} s -> {_rel(executed)}", flush=True)
     print(f"\nfinished in {time.time() - t_start:.0f} s")

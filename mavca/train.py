@@ -44,6 +44,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 from mavca import paper
+from mavca.atomic import write_atomic
 from mavca.policy import (
     ENCODER_DRIVERS,
     EXTRACTORS,
@@ -475,7 +476,7 @@ def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool =
     tmp = out_path.with_name(out_path.name + ".tmp")
     save_depth_encoder(encoder, tmp, grid=pre["grid"], depth_max=pre["depth_max"])
     os.replace(tmp, out_path)
-    _write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
+    write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
 
 
@@ -714,7 +715,7 @@ def save_checkpoint(model: SAC, ckpt_dir: Path) -> Path:
     tmp = buffer_path.with_suffix(".pkl.tmp")
     model.save_replay_buffer(tmp)
     os.replace(tmp, buffer_path)
-    _write_atomic(
+    write_atomic(
         ckpt_dir / "latest.json",
         json.dumps({"step": step, "model": model_path.name, "buffer": buffer_path.name}),
     )
@@ -784,7 +785,7 @@ def train(
         )
     t_start = time.time()
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile, sort_keys=False))
+    write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile, sort_keys=False))
     th.set_num_threads(profile["torch_threads"])
 
     venv = make_vec_env(profile)
@@ -867,7 +868,7 @@ def _write_train_info(out_dir: Path, profile: dict, first: int, last: int, secon
     if encoder_report.is_file():
         report = json.loads(encoder_report.read_text())
         info["encoder"] = {k: v for k, v in report.items() if k != "history"}
-    _write_atomic(path, json.dumps(info, indent=1))
+    write_atomic(path, json.dumps(info, indent=1))
 
 
 def _new_model(profile: dict, venv: VecEnv) -> SAC:
@@ -896,14 +897,7 @@ def _save_atomic(model: SAC, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     model.save(buffer)
-    _write_atomic(path, buffer.getvalue())
-
-
-def _write_atomic(path: Path, data: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
+    write_atomic(path, buffer.getvalue())
 
 
 EVAL_COLUMNS = ("step", "time", "success_rate", "collision_rate", "mean_steps", "mean_return")
@@ -925,7 +919,7 @@ def _write_eval_csv(path: Path, rows: list[dict]) -> None:
     writer = csv.DictWriter(text, fieldnames=EVAL_COLUMNS)
     writer.writeheader()
     writer.writerows(rows)
-    _write_atomic(path, text.getvalue())
+    write_atomic(path, text.getvalue())
 
 
 def main(argv: list[str] | None = None) -> None:
