@@ -53,27 +53,28 @@ def camera_views(
     return fig
 
 
-def world_maps(worlds: Sequence[World]) -> Figure:
-    """Top-down and side views of worlds, obstacles coloured by material, the line dashed."""
-    n = len(worlds)
-    fig, axes = plt.subplots(n, 1, figsize=(11, 2.2 * n), squeeze=False)
+def _map_column(worlds: Sequence[World], draw, row_height: float, title) -> Figure:
+    fig, axes = plt.subplots(len(worlds), 1, figsize=(11, row_height * len(worlds)), squeeze=False)
     for ax, world in zip(axes[:, 0], worlds, strict=True):
-        draw_world_topdown(world, ax)
-        n_obj = len(world.meta.get("objects", ()))
-        ax.set_title(f"{world.name}: {n_obj} objects, x_max = {world.x_max:.0f} m", fontsize=9)
+        draw(world, ax)
+        ax.set_title(title(world), fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def world_maps(worlds: Sequence[World]) -> Figure:
+    """Top-down views of worlds, obstacles coloured by material, the line dashed."""
+
+    def title(world: World) -> str:
+        n_obj = len(world.meta.get("objects", ()))
+        return f"{world.name}: {n_obj} objects, x_max = {world.x_max:.0f} m"
+
+    return _map_column(worlds, draw_world_topdown, 2.2, title)
 
 
 def side_maps(worlds: Sequence[World]) -> Figure:
     """Side views (x-z) of worlds."""
-    n = len(worlds)
-    fig, axes = plt.subplots(n, 1, figsize=(11, 1.6 * n), squeeze=False)
-    for ax, world in zip(axes[:, 0], worlds, strict=True):
-        draw_world_side(world, ax)
-        ax.set_title(world.name, fontsize=9)
-    fig.tight_layout()
-    return fig
+    return _map_column(worlds, draw_world_side, 1.6, lambda world: world.name)
 
 
 def catalog_gallery(types: Sequence[str], material: str = "wood", cols: int = 5) -> Figure:
