@@ -202,3 +202,44 @@ def test_render_mode_returns_camera_frame():
 
 def test_scenarios_listed():
     assert mavca.SCENARIOS == ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")
+
+
+# --- Time-varying commands (env.unwrapped.command) ----------------------------------------
+GOLDEN = __import__("pathlib").Path(__file__).parent / "data" / "envs_fixed_command.npz"
+
+
+def cascade_action(env) -> np.ndarray:
+    """The tracking cascade of eq. 10-11 towards the current command, as an action in [-1, 1]."""
+    s = env.state
+    a_ref = 1.0 * (env.v_d - s.v) - 0.3 * (s.p - env.reference)
+    return np.clip(3.0 * (a_ref - s.a), -paper.J_MAX, paper.J_MAX) / paper.J_MAX
+
+
+def fixed_command_rollout(steps: int = 40, command: bool = False) -> dict[str, np.ndarray]:
+    """A noisy episode in a world no generator touches; `command`: resend v_d every step."""
+    env = TeleopEnv(world=wall_world(x=80.0), v_d=3.0, image_size=(8, 8), eval_noise=True)
+    obs, info = env.reset(seed=3)
+    out = {k: [] for k in ("state", "position", "reference", "v_d", "reward", "ends")}
+    for _ in range(steps):
+        if command:
+            env.command(np.array([3.0, 0.0, 0.0]))
+        obs, reward, terminated, truncated, info = env.step(cascade_action(env))
+        for key, value in (("state", obs["state"]), ("position", info["position"])):
+            out[key].append(value)
+        out["reference"].append(info["reference"])
+        out["v_d"].append(info["v_d"])
+        out["reward"].append(reward)
+        out["ends"].append((terminated, truncated))
+    env.close()
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_fixed_command_episode_is_bit_identical_to_the_recorded_one():
+    """The episode recorded (tests/data) before commands could change, reproduced bit for bit;
+    resending the same command every step changes nothing either."""
+    with np.load(GOLDEN) as z:
+        golden = {k: z[k] for k in z.files}
+    for command in (False, True):
+        run = fixed_command_rollout(command=command)
+        for key in ("state", "position", "reference", "reward", "ends"):
+            np.testing.assert_array_equal(run[key], golden[key], err_msg=key)
