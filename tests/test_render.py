@@ -1,6 +1,8 @@
 """Renderer: camera geometry against closed forms, depth, back-projection, textures, lifecycle."""
 
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -301,3 +303,92 @@ def test_same_world_is_not_rebuilt_and_close_is_idempotent():
     r.close()
     r.close()
     del r  # __del__ after close is safe
+
+
+# --- Bit-identity with a committed reference (tests/data/render_reference.npz) ---------------
+# The reference holds a snapshot of TL1 and FP (their primitives, so that later changes to the
+# world generators do not move it) and SHA-256 digests of frames rendered at fixed poses when it
+# was made. Any change to how the renderer builds its scene must leave every digest unchanged.
+# Regenerate (only for an intended change of the images): python tests/test_render.py
+
+REFERENCE = Path(__file__).parent / "data" / "render_reference.npz"
+REFERENCE_POSES = {  # (position, roll-pitch-yaw)
+    "TL1": [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ((9.0, -1.5, 1.0), (0.1, -0.15, 0.3)),
+            ((27.0, 2.0, 2.5), (-0.05, 0.1, -0.5))],
+    "FP": [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ((20.0, 3.0, 1.5), (0.05, -0.1, 0.4))],
+}  # fmt: skip
+REFERENCE_SIZES = ((36, 64), (144, 256))
+
+
+def _snapshot(world: World) -> dict[str, np.ndarray]:
+    prims = world.primitives
+    size = np.zeros((len(prims), 3))
+    for i, q in enumerate(prims):
+        size[i, : len(q.size)] = q.size
+    return {
+        "kind": np.array([q.kind for q in prims]),
+        "position": np.array([q.position for q in prims], dtype=float),
+        "size": size,
+        "rpy": np.array([q.rpy for q in prims], dtype=float),
+        "material": np.array([q.material for q in prims]),
+        "outdoor": np.array(world.outdoor),
+    }
+
+
+def _world_from(name: str, data: dict[str, np.ndarray]) -> World:
+    n_size = {"box": 3, "cylinder": 2, "sphere": 1}
+    prims = tuple(
+        Primitive(str(k), tuple(map(float, p)), tuple(map(float, s[: n_size[str(k)]])),
+                  tuple(map(float, r)), str(m))
+        for k, p, s, r, m in zip(data[f"{name}/kind"], data[f"{name}/position"],
+                                 data[f"{name}/size"], data[f"{name}/rpy"],
+                                 data[f"{name}/material"], strict=True)
+    )  # fmt: skip
+    return World(name, prims, ((-1, -1, -1), (1, 1, 1)), 1.0, outdoor=bool(data[f"{name}/outdoor"]))
+
+
+def _digest(array: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
+
+
+def _reference_digests(worlds: dict[str, World]) -> dict[str, str]:
+    """Digests of RGB and depth at every reference pose and size, and of one third-person view."""
+    out = {}
+    for size in REFERENCE_SIZES:
+        r = Renderer(size)
+        for name, world in worlds.items():
+            r.load_world(world)
+            for i, (p, rpy) in enumerate(REFERENCE_POSES[name]):
+                rgb, depth = r.render(np.array(p), rpy_to_matrix(*rpy), depth=True)
+                key = f"{name}/{size[1]}x{size[0]}/{i}"
+                out[f"{key}/rgb"], out[f"{key}/depth"] = _digest(rgb), _digest(depth)
+            if size == REFERENCE_SIZES[0]:
+                view = r.render_view([-6.0, -3.0, 4.0], [10.0, 0.0, 0.0], image_size=(90, 160))
+                out[f"{name}/view"] = _digest(view)
+        r.close()
+    return out
+
+
+def test_frames_are_bit_identical_to_the_committed_reference():
+    data = dict(np.load(REFERENCE))
+    worlds = {name: _world_from(name, data) for name in REFERENCE_POSES}
+    expected = {k[len("digest/") :]: str(v) for k, v in data.items() if k.startswith("digest/")}
+    got = _reference_digests(worlds)
+    assert got.keys() == expected.keys()
+    differ = [k for k in expected if got[k] != expected[k]]
+    assert not differ, f"frames differ from the reference: {differ}"
+
+
+def _make_reference() -> None:
+    from mavca.atomic import savez_atomic
+    from mavca.worlds import make_world
+
+    worlds = {name: make_world(name) for name in REFERENCE_POSES}
+    data = {f"{name}/{k}": v for name, w in worlds.items() for k, v in _snapshot(w).items()}
+    data.update({f"digest/{k}": np.array(v) for k, v in _reference_digests(worlds).items()})
+    savez_atomic(REFERENCE, **data)
+    print(f"wrote {REFERENCE} ({REFERENCE.stat().st_size} bytes, {len(data)} arrays)")
+
+
+if __name__ == "__main__":
+    _make_reference()
