@@ -12,13 +12,23 @@ from gymnasium import spaces
 from mavca import dynamics, paper
 from mavca.worlds import World, check_scenario, make_world
 
+# Bounds of an operator's command (`TeleopEnv.command`), inertial frame [m/s]. Forward: up to the
+# paper's highest evaluation speed; lateral and vertical: [R] steering, well inside what the
+# policy can follow at j_max (the paper only flies straight lines along x).
+COMMAND_FORWARD_MAX = max(paper.EVAL_SPEEDS)
+COMMAND_LATERAL_MAX = 1.5
+COMMAND_VERTICAL_MAX = 1.0
+
 
 class TeleopEnv(gym.Env):
     """Fly the operator's straight line and avoid what is in the way, from one RGB camera.
 
     ## Description
     At t_0 the operator sends a velocity v_d (inertial frame); the requested trajectory is the
-    line p_r(t_i) = v_d t_i (eq. 1 with p_r(t_0) = 0, Sec. IV-A), sampled at f_s = 5 Hz. The MAV
+    line p_r(t_i) = v_d t_i (eq. 1 with p_r(t_0) = 0, Sec. IV-A), sampled at f_s = 5 Hz. An
+    operator may change the command between steps with `env.unwrapped.command(v)`; the request
+    then integrates it, p_r(t_{i+1}) = p_r(t_i) + v_d(t_i) dt, and e_p, e_v, the reward and the
+    termination use the current command. A fixed command gives exactly the line above. The MAV
     follows the jerk model p''' = u of eq. 6 (`mavca.dynamics`), sees the scene through a
     body-fixed camera and must stay on the line while avoiding the obstacles of the scenario.
 
@@ -52,7 +62,14 @@ class TeleopEnv(gym.Env):
     ## Episode End
     Terminated on a collision (swept sphere of radius 0.3 m against the world's primitives) or
     when |e_p| > 25 m. Truncated at i = i_max, the smallest integer >= f_s x_max / |v_d| (eq. 7;
-    x_max = 180 m in corridors, 90 m on FP, 35 m on PG).
+    x_max = 180 m in corridors, 90 m on FP, 35 m on PG), with v_d the constructor's speed: a
+    later command does not move i_max (nor the failure penalty -i_max).
+
+    ## Commands
+    `command(v)`: v is a speed along x (float) or a velocity [v_x, v_y, v_z] in m/s, finite, with
+    0 < v_x <= 3.5 (the paper's fastest), |v_y| <= 1.5 and |v_z| <= 1.0; anything else is a
+    ValueError. It holds from the next step on and is reported as `info["v_d"]`; `reset` restores
+    the constructor's command.
 
     ## Arguments
     - `scenario`: "train" (a new random corridor every reset), "empty", "TL1".."TL4",
@@ -125,6 +142,8 @@ class TeleopEnv(gym.Env):
         y_n = self.np_random.normal(0.0, paper.START_Y_STD) if self.eval_noise else 0.0
         self.state = dynamics.hover(np.array([0.0, y_n, 0.0]))
         self.i = 0
+        self.v_d = np.array([self.speed, 0.0, 0.0])
+        self._anchor_p, self._anchor_i = np.zeros(3), 0  # p_r and i where v_d last changed
         self.inputs = dynamics.physical_inputs(self.state.a, self.state.R, np.zeros(3))
         self.jerk = np.zeros(3)
         self.collision = False
@@ -168,8 +187,19 @@ class TeleopEnv(gym.Env):
     # --- extras --------------------------------------------------------------------------
     @property
     def reference(self) -> np.ndarray:
-        """p_r(t_i) = v_d t_i, the requested position at the current step."""
-        return self.v_d * self.i * paper.DT
+        """p_r(t_i), the requested position at the current step: v_d t_i for a fixed command."""
+        return self._anchor_p + self.v_d * (self.i - self._anchor_i) * paper.DT
+
+    def command(self, v: float | np.ndarray) -> np.ndarray:
+        """Set the operator's command v_d (see "Commands" above) from the next step on.
+
+        Returns the command in force. Resending the current command changes nothing.
+        """
+        v_d = check_command(v)
+        if not np.array_equal(v_d, self.v_d):
+            self._anchor_p, self._anchor_i = self.reference, self.i
+            self.v_d = v_d
+        return self.v_d.copy()
 
     def render_chase(
         self, image_size: tuple[int, int] = (360, 640), back: float = 6.0, up: float = 2.5
@@ -255,6 +285,35 @@ def check_speed(v_d: float) -> float:
             f"got {v_d!r}"
         )
     return speed
+
+
+def check_command(v: float | np.ndarray) -> np.ndarray:
+    """An operator's command as a velocity [v_x, v_y, v_z] (a float means [v, 0, 0]), or
+    ValueError naming the bounds."""
+    try:
+        arr = np.asarray(v, dtype=float) if not isinstance(v, bool | str) else None
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None:
+        arr = np.full(3, math.nan)
+    if arr.ndim == 0:
+        arr = np.array([float(arr), 0.0, 0.0])
+    bounds = (
+        f"0 < v_x <= {COMMAND_FORWARD_MAX:g}, |v_y| <= {COMMAND_LATERAL_MAX:g}, "
+        f"|v_z| <= {COMMAND_VERTICAL_MAX:g} m/s"
+    )
+    ok = (
+        arr.shape == (3,)
+        and bool(np.all(np.isfinite(arr)))
+        and 0.0 < arr[0] <= COMMAND_FORWARD_MAX
+        and abs(arr[1]) <= COMMAND_LATERAL_MAX
+        and abs(arr[2]) <= COMMAND_VERTICAL_MAX
+    )
+    if not ok:
+        raise ValueError(
+            f"a command is a speed along x or a finite [v_x, v_y, v_z] with {bounds}; got {v!r}"
+        )
+    return arr.copy()
 
 
 def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:

@@ -243,3 +243,62 @@ def test_fixed_command_episode_is_bit_identical_to_the_recorded_one():
         run = fixed_command_rollout(command=command)
         for key in ("state", "position", "reference", "reward", "ends"):
             np.testing.assert_array_equal(run[key], golden[key], err_msg=key)
+
+
+def test_command_integrates_into_the_reference_and_the_state():
+    env = TeleopEnv(scenario="empty", v_d=2.0, image_size=(8, 8), eval_noise=False)
+    env.reset(seed=0)
+    commands = [[2.0, 0, 0]] * 5 + [[3.0, 1.0, -0.5]] * 4 + [2.5] * 3
+    p_r = np.zeros(3)
+    for v in commands:
+        v_d = env.command(v)
+        obs, reward, _, _, info = env.step(cascade_action(env))
+        p_r = p_r + v_d * paper.DT
+        np.testing.assert_allclose(info["reference"], p_r, atol=1e-12)
+        np.testing.assert_array_equal(info["v_d"], v_d)
+        np.testing.assert_allclose(obs["state"][3:6], info["velocity"] - v_d, rtol=1e-6)
+        e_p = np.linalg.norm(info["position"] - info["reference"])
+        assert reward == reward_eq8(e_p, False, env.i_max)
+    np.testing.assert_allclose(p_r, [0.2 * (5 * 2.0 + 4 * 3.0 + 3 * 2.5), 0.8, -0.4], atol=1e-12)
+    _, info = env.reset(seed=0)  # a reset restores the constructor's command
+    np.testing.assert_array_equal(info["v_d"], [2.0, 0.0, 0.0])
+    np.testing.assert_array_equal(info["reference"], 0.0)
+    env.close()
+
+
+def test_termination_follows_the_current_command():
+    """Hovering, the reference runs away at |v_d|: faster with a lateral component."""
+    env = TeleopEnv(scenario="empty", v_d=2.0, image_size=(8, 8), eval_noise=False)
+    env.reset(seed=0)
+    env.command([2.0, 1.5, 0.0])  # |v_d| = 2.5 m/s: 25 m exceeded at step 51, not 63
+    for _ in range(100):
+        _, r, terminated, _, info = env.step(np.zeros(3))
+        if terminated:
+            break
+    assert info["deviation_exceeded"] and info["step"] == 51 and r == -env.i_max
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "v",
+    [
+        0.0,
+        -1.0,
+        3.6,
+        float("nan"),
+        [2.0, np.inf, 0.0],
+        [2.0, 1.6, 0.0],
+        [2.0, 0.0, -1.1],
+        [0.0, 1.0, 0.0],
+        [2.0, 0.0],
+        "fast",
+        True,
+    ],
+)
+def test_bad_commands(v):
+    env = TeleopEnv(scenario="empty", image_size=(8, 8))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="0 < v_x <= 3.5"):
+        env.unwrapped.command(v)
+    np.testing.assert_array_equal(env.v_d, [2.0, 0.0, 0.0])  # unchanged
+    env.close()
