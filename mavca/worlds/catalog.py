@@ -303,6 +303,14 @@ def _statue(s: float, room_h: float) -> list[Part]:
     return scaled(parts, s)
 
 
+def _pipe_riser(s: float, room_h: float) -> list[Part]:
+    """A vertical pipe from floor to ceiling with flanges every ~2.5 m (height not scaled)."""
+    r = 0.3 * s
+    parts = [post(0.0, 0.0, 0.0, room_h, r)]
+    parts += [cyl(0.0, 0.0, z, r + 0.06, 0.04) for z in np.arange(0.5, room_h - 0.2, 2.5)]
+    return parts
+
+
 # --- Outdoor types: football pitch (FP) --------------------------------------------------
 
 
@@ -473,6 +481,7 @@ _BUILDERS: dict[str, Builder] = {
     "barrel_cluster": _barrel_cluster,
     "vending_machine": _vending_machine,
     "statue": _statue,
+    "pipe_riser": _pipe_riser,
     "concrete_box": _concrete_box,
     "box_stack": _box_stack,
     "box_pyramid": _box_pyramid,
@@ -508,6 +517,7 @@ HELDOUT_TYPES = (
     "barrel_cluster",
     "vending_machine",
     "statue",
+    "pipe_riser",
 )
 FP_TYPES = ("concrete_box", "box_stack", "box_pyramid")  # obstacles scattered on the pitch
 PG_TYPES = (

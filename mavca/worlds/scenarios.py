@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from mavca.worlds import catalog, materials, scenes
+from mavca.worlds import barriers, catalog, materials, scenes
 from mavca.worlds.primitives import World
 
 SCENARIOS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")  # Table I order
@@ -51,6 +51,18 @@ def make_world(scenario: str, rng: np.random.Generator | None = None) -> World:
     return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, "train")
 
 
+def heldout_corridor(seed: int, name: str) -> World:
+    """A TU-style corridor: held-out object types, barrier kinds, filler and materials."""
+    return scenes.corridor(
+        seed,
+        catalog.HELDOUT_TYPES,
+        materials.HELDOUT_MATERIALS,
+        name,
+        barrier_kinds=barriers.HELDOUT_KINDS,
+        filler=scenes.FILLER_HELDOUT,
+    )
+
+
 @functools.cache
 def _fixed_world(scenario: str) -> World:
     if scenario == "empty":
@@ -59,7 +71,7 @@ def _fixed_world(scenario: str) -> World:
     if scenario.startswith("TL"):
         return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, scenario)
     if scenario.startswith("TU"):
-        return scenes.corridor(seed, catalog.HELDOUT_TYPES, materials.HELDOUT_MATERIALS, scenario)
+        return heldout_corridor(seed, scenario)
     if scenario == "FP":
         return scenes.football_pitch(seed)
     return scenes.playground(seed)

@@ -18,7 +18,7 @@ import numpy as np
 from scipy import ndimage
 
 from mavca import paper
-from mavca.worlds import catalog, materials
+from mavca.worlds import barriers, catalog, lanes, materials
 from mavca.worlds.primitives import Primitive, World
 
 CEILING_Z = paper.FLOOR_Z + paper.CORRIDOR_HEIGHT
@@ -38,6 +38,16 @@ PASSAGE_GRID = 0.25  # cell size of the top-down grid of the passability check [
 LINE_SAMPLE_STEP = 0.05  # spacing of the points (x, 0, 0) used to measure distance to the line [m]
 FAR_PANEL = 20.0  # panel size of the far ground ring of outdoor scenes [m]
 GROUND_RING = 60.0  # width of the ground ring around an outdoor scene's inner area [m]
+
+# Barriers and fillers of the corridors (no free lane)
+BARRIER_COUNT = (5, 7)  # barriers per corridor, inclusive range
+BARRIER_X0, BARRIER_X1 = 12.0, 176.0  # barriers stand in this x range (all before x_max) [m]
+BARRIER_ZONE = (3.0, 7.0)  # no object within 3 m before and 7 m after a barrier [m]
+BARRIER_ROLE_WEIGHTS = {"wall": 0.4, "low": 0.2, "high": 0.2, "beam": 0.2}
+FILLER_TRAIN, FILLER_HELDOUT = "column", "pipe_riser"  # floor-to-ceiling lane closers
+FILLER_REACH = {"column": 0.5, "pipe_riser": 0.45}  # |y - lane| at most: still blocks it [m]
+FILLER_SCALE = (1.0, 1.4)
+FILL_TRIES = 60
 
 # Football pitch (FP)
 FP_BOUNDS = ((-10.0, -25.0, paper.FLOOR_Z), (100.0, 25.0, paper.FLOOR_Z + 10.0))
@@ -203,6 +213,7 @@ class Layout:
         self.x_range, self.y_range = x_range, y_range
         self.clearance, self.passage = clearance, passage
         self.items: list[Placed] = []
+        self.reserved: list[tuple[float, float]] = []  # x-intervals kept free of objects
         if passage is not None:
             pad = passage / 2 + PASSAGE_GRID
             self._x0, self._y0 = x_range[0] - pad, y_range[0]
@@ -218,6 +229,8 @@ class Layout:
         if lo[0] < self.x_range[0] or hi[0] > self.x_range[1]:
             return False
         if lo[1] < self.y_range[0] or hi[1] > self.y_range[1]:
+            return False
+        if any(lo[0] < x1 and hi[0] > x0 for x0, x1 in self.reserved):
             return False
         c = self.clearance
         for it in self.items:
@@ -259,6 +272,11 @@ class Layout:
         self.items.append(item)
         if self.passage is not None:
             self._mark(self._blocked, item.lo, item.hi)
+
+    def reserve(self, x0: float, x1: float) -> None:
+        """Keep objects out of x0 <= x <= x1 (around a barrier, which the 2-D passage grid
+        cannot represent: its opening may be above or below)."""
+        self.reserved.append((float(x0), float(x1)))
 
 
 def place(
@@ -376,35 +394,102 @@ def corridor(
     materials_: Sequence[str],
     name: str,
     n_objects: tuple[int, int] = paper.N_OBJECTS,
+    barrier_kinds: dict[str, str] | None = None,
+    filler: str = FILLER_TRAIN,
 ) -> World:
-    """A 200 x 16 x 10 m corridor with 40-70 random objects (SPEC 4); deterministic in seed."""
+    """A 200 x 16 x 10 m corridor with 40-70 objects and no free lane; deterministic in seed.
+
+    Barriers (`mavca.worlds.barriers`, one per x-stratum, each with one opening) and catalog
+    objects (a third on the line) are laid out first; then, while some straight lane along x
+    is still free (`mavca.worlds.lanes`), a floor-to-ceiling `filler` object is placed on it.
+    Every object respects the 2-D passage rule and keeps out of the zone around each barrier,
+    so a path past everything always exists (tested in 3-D on the metrics' grid).
+    barrier_kinds maps each role of `barriers.ROLES` to a kind; default: the training kinds.
+    """
     object_types = _check_names(object_types, catalog.ALL_TYPES, "object type")
     materials_ = _check_names(materials_, materials.ALL_MATERIALS, "material")
+    barrier_kinds = dict(barriers.TRAIN_KINDS if barrier_kinds is None else barrier_kinds)
+    _check_names(tuple(barrier_kinds), barriers.ROLES, "barrier role")
+    _check_names(tuple(barrier_kinds.values()), barriers.ALL_KINDS, "barrier kind")
+    catalog.check_type(filler)
     if not 1 <= n_objects[0] <= n_objects[1]:
         raise ValueError(f"n_objects must be (lo, hi) with 1 <= lo <= hi, got {n_objects}")
     rng = np.random.default_rng(seed)
     floor, walls, ceiling = (str(m) for m in rng.choice(materials_, size=3))
     n = int(rng.integers(n_objects[0], n_objects[1] + 1))
     y = CORRIDOR_HALF_WIDTH
-    for _ in range(LAYOUT_TRIES):  # rejection sampling nearly always succeeds at once
+    for _ in range(LAYOUT_TRIES):
         layout = Layout((paper.START_CLEAR_X, paper.CORRIDOR_OBJECTS_X_END), (-y, y))
-        scatter(layout, rng, n, object_types, materials_, layout.x_range, y, paper.X_MAX_CORRIDOR)
-        on_line = sum(it.record(paper.X_MAX_CORRIDOR)["on_line"] for it in layout.items)
-        if len(layout.items) == n and on_line >= math.ceil(n * paper.LINE_FRACTION):
+        gates = _barriers(layout, rng, barrier_kinds, materials_)
+        n_regular = n - len(gates)
+        scatter(layout, rng, n_regular, object_types, materials_, layout.x_range, y,
+                paper.X_MAX_CORRIDOR)  # fmt: skip
+        n_placed = len(layout.items)
+        on_line = sum(it.record(paper.X_MAX_CORRIDOR)["on_line"] for it in gates + layout.items)
+        if n_placed < n_regular or on_line < math.ceil(n * paper.LINE_FRACTION):
+            continue
+        if _close_lanes(layout, rng, filler, materials_):
             break
     else:
-        raise RuntimeError(f"could not lay out {n} objects in corridor seed {seed}")
+        raise RuntimeError(f"could not lay out corridor seed {seed} with no free lane")
     shell = corridor_shell(floor, walls, ceiling)
+    meta = dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling)
+    meta.update(barriers=[g.type for g in gates], n_fillers=len(layout.items) - n_placed)
     return _world(
-        name,
-        shell,
-        layout.items,
-        CORRIDOR_BOUNDS,
-        paper.X_MAX_CORRIDOR,
-        False,
-        seed,
-        dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling),
+        name, shell, gates + layout.items, CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR, False, seed, meta
     )
+
+
+def _barriers(
+    layout: Layout,
+    rng: np.random.Generator,
+    kinds: dict[str, str],
+    materials_: Sequence[str],
+) -> list[Placed]:
+    """One barrier per x-stratum of [BARRIER_X0, BARRIER_X1], roles drawn (at least two walls);
+    each reserves the zone around it in the layout."""
+    n = int(rng.integers(BARRIER_COUNT[0], BARRIER_COUNT[1] + 1))
+    roles = list(kinds)
+    weights = np.array([BARRIER_ROLE_WEIGHTS[r] for r in roles])
+    drawn = [str(r) for r in rng.choice(roles, size=n, p=weights / weights.sum())]
+    if "wall" in kinds:
+        for k in rng.choice(n, size=min(2, n), replace=False)[: max(0, 2 - drawn.count("wall"))]:
+            drawn[int(k)] = "wall"
+    edges = np.linspace(BARRIER_X0, BARRIER_X1, n + 1)
+    gates = []
+    for role, a, b in zip(drawn, edges[:-1], edges[1:], strict=True):
+        x = float(rng.uniform(a + BARRIER_ZONE[0], b - BARRIER_ZONE[1]))
+        kind, material = kinds[role], str(rng.choice(materials_))
+        prims = barriers.build_barrier(
+            kind, x, rng, material, CORRIDOR_HALF_WIDTH, paper.FLOOR_Z, CEILING_Z
+        )
+        lo, hi = footprint(prims)
+        lo_xy, hi_xy = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        gates.append(Placed(kind, x, 0.0, 0.0, 1.0, material, tuple(prims), lo_xy, hi_xy))
+        layout.reserve(x - BARRIER_ZONE[0], x + BARRIER_ZONE[1])
+    return gates
+
+
+def _close_lanes(
+    layout: Layout, rng: np.random.Generator, filler: str, materials_: Sequence[str]
+) -> bool:
+    """Place floor-to-ceiling `filler` objects on free lanes until none is left (True) or
+    FILL_TRIES fail (False)."""
+    frame = World("lanes", (), CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR)
+    lane_map = lanes.LaneMap(frame)
+    lane_map.add([p for it in layout.items for p in it.prims])
+    reach = FILLER_REACH[filler]
+    for _ in range(FILL_TRIES):
+        free = np.argwhere(lane_map.free)
+        if len(free) == 0:
+            return True
+        y_lane = float(lane_map.ys[free[rng.integers(len(free))][0]])
+        x_range = (layout.x_range[0], paper.X_MAX_CORRIDOR - 2.0)
+        y_range = (y_lane - reach, y_lane + reach)
+        item = place(layout, rng, (filler,), None, materials_, x_range, y_range, FILLER_SCALE)
+        if item is not None:
+            lane_map.add(item.prims)
+    return not lane_map.free.any()
 
 
 def empty_corridor() -> World:

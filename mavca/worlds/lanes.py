@@ -1,0 +1,180 @@
+"""Free lanes: the straight paths along x that a MAV could fly without meeting an obstacle.
+
+A lane is a line {(x, y, z): 0 <= x <= x_max} at one (y, z) of a grid over the flyable cross-
+section (floor to ceiling, wall to wall, the MAV radius kept off both). It is *free* when the
+MAV sphere flying it touches no object. A scene with a free lane can be "solved" by holding that
+lane and never looking, which is why the training corridors and TL1-TU4 must have none.
+
+Exact, not sampled: for a convex primitive the closest approach of a line along x is the 2-D
+distance from (y, z) to the primitive's shadow on the yz-plane (min over x of a distance to a
+convex set). The shadow of a box turned about z only, or of a cylinder along y or z, is its
+bounding rectangle; of a sphere or a cylinder along x, a disk; any other shadow is the convex
+hull of projected corners (rims of round parts sampled by an inscribed polygon, so a lane is
+never reported blocked when it is not). A
+primitive counts when its bounding box reaches into 0 <= x <= x_max.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavca import paper
+from mavca.worlds.primitives import Primitive, World
+
+LANE_SPACING = 0.4  # grid spacing of lanes across the cross-section [m]
+STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")  # not obstacles of a lane
+RIM_POINTS = 24  # points per rim of a round part whose shadow is not a rectangle
+
+
+def lane_grid(
+    world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ys, zs): lane coordinates across world.bounds, `radius` in from each side, centred."""
+    if spacing <= 0:
+        raise ValueError(f"spacing must be positive, got {spacing}")
+    (_, y0, z0), (_, y1, z1) = world.bounds
+    axes = []
+    for lo, hi in ((y0 + radius, y1 - radius), (z0 + radius, z1 - radius)):
+        n = int(math.floor((hi - lo) / spacing + 1e-9)) + 1
+        start = (lo + hi) / 2 - (n - 1) * spacing / 2
+        axes.append(start + spacing * np.arange(n))
+    return axes[0], axes[1]
+
+
+def _shadow_kind(prim: Primitive) -> str:
+    """ "rect" when the yz-shadow is exactly the bounding rectangle, "disk" for spheres and
+    cylinders along x, else "hull"."""
+    if prim.kind == "sphere":
+        return "disk"
+    if prim.kind == "box":
+        roll, pitch = (math.remainder(a, math.pi / 2) for a in prim.rpy[:2])
+        return "rect" if abs(roll) < 1e-9 and abs(pitch) < 1e-9 else "hull"
+    axis = np.abs(prim.rotation()[:, 2])  # a cylinder: rectangle along y or z, disk along x
+    if axis[0] > 1.0 - 1e-9:
+        return "disk"
+    return "rect" if max(axis[1], axis[2]) > 1.0 - 1e-9 else "hull"
+
+
+def _shadow_points(prim: Primitive) -> np.ndarray:
+    """Points (N, 2) whose convex hull is the (inscribed) yz-shadow of the primitive."""
+    c, r = np.asarray(prim.position, float), prim.rotation()
+    if prim.kind == "box":
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        pts = c + (signs * np.asarray(prim.size)) @ r.T
+    else:
+        radius, hh = prim.size
+        t = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
+        rim = np.stack([radius * np.cos(t), radius * np.sin(t), np.zeros_like(t)], axis=1)
+        pts = c + np.concatenate([rim + [0, 0, -hh], rim + [0, 0, hh]]) @ r.T
+    return pts[:, 1:]
+
+
+def _hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise vertices) of 2-D points: Andrew's monotone chain."""
+    pts = sorted({(round(float(a), 9), round(float(b), 9)) for a, b in points})
+    if len(pts) <= 2:
+        return np.array(pts)
+
+    def half(seq: list) -> list:
+        out: list = []
+        for p in seq:
+            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _cross(o: tuple, a: tuple, b: tuple) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _polygon_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance from points (N, 2) to a convex polygon (CCW vertices); 0 inside."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    ap = points[:, None, :] - a[None]
+    t = np.clip(np.einsum("nkj,kj->nk", ap, ab) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
+    edge = np.linalg.norm(ap - t[..., None] * ab[None], axis=2).min(axis=1)
+    inside = np.all(ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0] >= 0, axis=1)
+    return np.where(inside, 0.0, edge)
+
+
+def blocked_by(
+    prim: Primitive, ys: np.ndarray, zs: np.ndarray, radius: float = paper.MAV_RADIUS
+) -> tuple[slice, slice, np.ndarray] | None:
+    """The lanes of the (ys, zs) grid that the primitive blocks, as (rows, cols, mask) of the
+    grid window it can reach, or None when it reaches none."""
+    lo, hi = prim.aabb()
+    i = np.flatnonzero((ys >= lo[1] - radius) & (ys <= hi[1] + radius))
+    j = np.flatnonzero((zs >= lo[2] - radius) & (zs <= hi[2] + radius))
+    if len(i) == 0 or len(j) == 0:
+        return None
+    rows, cols = slice(i[0], i[-1] + 1), slice(j[0], j[-1] + 1)
+    gy, gz = np.meshgrid(ys[rows], zs[cols], indexing="ij")
+    kind = _shadow_kind(prim)
+    if kind == "disk":
+        d = np.hypot(gy - prim.position[1], gz - prim.position[2]) - prim.size[0]
+    elif kind == "rect":
+        dy = np.maximum(np.maximum(lo[1] - gy, gy - hi[1]), 0.0)
+        dz = np.maximum(np.maximum(lo[2] - gz, gz - hi[2]), 0.0)
+        d = np.hypot(dy, dz)
+    else:
+        poly = _hull(_shadow_points(prim))
+        pts = np.stack([gy.ravel(), gz.ravel()], axis=1)
+        d = _polygon_distance(pts, poly).reshape(gy.shape)
+    return rows, cols, d <= radius
+
+
+def obstacles(world: World) -> list[Primitive]:
+    """The primitives that can block a lane: everything but structure, within 0 <= x <= x_max."""
+    out = []
+    for p in world.primitives:
+        if p.label in STRUCTURE_LABELS:
+            continue
+        lo, hi = p.aabb()
+        if hi[0] >= 0.0 and lo[0] <= world.x_max:
+            out.append(p)
+    return out
+
+
+class LaneMap:
+    """Which lanes of a world's cross-section are blocked, updated one primitive at a time."""
+
+    def __init__(
+        self, world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
+    ) -> None:
+        self.ys, self.zs = lane_grid(world, spacing, radius)
+        self.radius, self.x_max = radius, world.x_max
+        self.blocked = np.zeros((len(self.ys), len(self.zs)), dtype=bool)
+
+    def add(self, prims: list[Primitive] | tuple[Primitive, ...]) -> None:
+        for prim in prims:
+            lo, hi = prim.aabb()
+            if hi[0] < 0.0 or lo[0] > self.x_max:
+                continue
+            hit = blocked_by(prim, self.ys, self.zs, self.radius)
+            if hit is not None:
+                rows, cols, mask = hit
+                self.blocked[rows, cols] |= mask
+
+    @property
+    def free(self) -> np.ndarray:
+        return ~self.blocked
+
+
+def free_lanes(
+    world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ys, zs, free): the lane grid of `world` and a (len(ys), len(zs)) mask of free lanes.
+
+    >>> ys, zs, free = free_lanes(make_world("TL1")); int(free.sum())
+    0
+    """
+    lanes = LaneMap(world, spacing, radius)
+    lanes.add(obstacles(world))
+    return lanes.ys, lanes.zs, lanes.free
