@@ -22,10 +22,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import itertools
+import json
 import multiprocessing as mp
 import os
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Sequence
@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from mavca import metrics, paper
+from mavca.atomic import atomic_open, atomic_path, savez_atomic, write_atomic
 
 METHODS = ("apf", "sac")
 DEFAULT_OUT_DIR = Path(__file__).resolve().parents[1] / "data" / "results"
@@ -127,12 +128,180 @@ def trajectory_path(out_dir: str | Path, label: str, scenario: str, v_d: float, 
     return Path(out_dir) / "trajectories" / _stem(label, scenario, v_d) / f"seed{seed}.npz"
 
 
+# Explicit column types of a results CSV: the loader parses every cell against them.
+BOOL_COLUMNS = ("collision", "deviation_exceeded", "truncated")
+INT_COLUMNS = ("trial", "seed", "success", "steps")
+STR_COLUMNS = ("method", "scenario", "config")
+DTYPES = {
+    c: "bool"
+    if c in BOOL_COLUMNS
+    else "int64"
+    if c in INT_COLUMNS
+    else "str"
+    if c in STR_COLUMNS
+    else "float64"
+    for c in COLUMNS
+}
+MANIFEST = "manifest.json"
+LOCK = ".results.lock"
+
+
+def _parse_cell(column: str, text: str) -> None:
+    """Raise ValueError unless `text` is a valid value of `column` as run_trials writes it."""
+    if column in BOOL_COLUMNS:
+        if text not in ("True", "False"):
+            raise ValueError(f"{column}={text!r} is not True or False")
+    elif column in INT_COLUMNS:
+        if not text.lstrip("-").isdigit():
+            raise ValueError(f"{column}={text!r} is not an integer")
+    elif column in STR_COLUMNS:
+        if not text:
+            raise ValueError(f"{column} is empty")
+    else:
+        try:
+            float(text)
+        except ValueError:
+            raise ValueError(f"{column}={text!r} is not a number") from None
+
+
+def _check_row(fields: list[str], cell: tuple[str, str, float] | None) -> None:
+    if len(fields) != len(COLUMNS):
+        raise ValueError(f"{len(fields)} fields, expected {len(COLUMNS)}")
+    row = dict(zip(COLUMNS, fields, strict=True))
+    for column, text in row.items():
+        _parse_cell(column, text)
+    if int(row["success"]) != metrics.success(
+        {k: row[k] == "True" for k in ("collision", "deviation_exceeded")}
+    ):
+        raise ValueError(f"success={row['success']} contradicts collision / deviation_exceeded")
+    if int(row["seed"]) < 0:
+        raise ValueError(f"seed={row['seed']} is negative")
+    if cell is not None and (row["method"], row["scenario"], float(row["v_d"])) != cell:
+        raise ValueError(
+            f"row of {row['method']} {row['scenario']} {row['v_d']} in another cell's file"
+        )
+
+
+def read_results(
+    path: str | Path, cell: tuple[str, str, float] | None = None
+) -> tuple[pd.DataFrame, list[str]]:
+    """The valid rows of one results CSV, typed, and one problem line ("file:line: why") per
+    row that does not parse. A missing file has no rows; an unreadable header loses them all.
+
+    `cell` (label, scenario, v_d): also reject rows that belong to another cell.
+    """
+    import csv
+    import io
+
+    path = Path(path)
+    if not path.exists():
+        return pd.DataFrame({c: pd.Series(dtype=t) for c, t in DTYPES.items()}), []
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("utf-8", errors="replace")  # the damaged rows fail below, by line
+    lines = text.splitlines()
+    problems, good = [], []
+    header = next(csv.reader(lines[:1]), [])
+    if tuple(header) != COLUMNS:
+        problems.append(f"{path}:1: not a results header (expected {','.join(COLUMNS)})")
+        lines = [",".join(COLUMNS)]
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        fields = next(csv.reader([line]))
+        try:
+            if "\ufffd" in line:
+                raise ValueError("bytes that are not UTF-8 text")
+            _check_row(fields, cell)
+        except ValueError as err:
+            problems.append(f"{path}:{number}: {err}")
+            continue
+        good.append(line)
+    # pandas parses the validated text, so values are exactly what pd.read_csv always gave.
+    table = pd.read_csv(io.StringIO("\n".join([",".join(COLUMNS), *good])), dtype=DTYPES)
+    return table, problems
+
+
+def read_manifest(out_dir: str | Path) -> list[dict]:
+    """The cells of the current evaluation in `out_dir`: method label, scenario, v_d, config
+    fingerprint and trial seeds, as `run_grid` last recorded them ([] when none)."""
+    path = Path(out_dir) / MANIFEST
+    if not path.exists():
+        return []
+    try:
+        cells = json.loads(path.read_text())["cells"]
+        for c in cells:
+            c["v_d"] = float(c["v_d"])
+            c["seeds"] = [int(k) for k in c["seeds"]]
+            str(c["method"]), str(c["scenario"]), str(c["config"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(
+            f"{path}: not a results manifest ({err}); run the evaluation again"
+        ) from None
+    return cells
+
+
+def _update_manifest(out: Path, cells: list[dict]) -> None:
+    """Record `cells` as the current evaluation of their method labels (call under the lock).
+
+    Every earlier cell of those labels is dropped: the manifest describes the last grid each
+    label was evaluated on, so a table never mixes a new run with the rest of an old one.
+    """
+    labels = {c["method"] for c in cells}
+    kept = [c for c in read_manifest(out) if c["method"] not in labels]
+    every = sorted(kept + cells, key=lambda c: (c["method"], c["scenario"], c["v_d"]))
+    lines = ",\n".join(" " + json.dumps(c) for c in every)
+    write_atomic(out / MANIFEST, '{"cells": [\n' + lines + "\n]}\n")
+
+
 def load_results(out_dir: str | Path | None = None) -> pd.DataFrame:
-    """Every trial row under `out_dir` (default data/results/), all CSVs concatenated."""
-    files = sorted(Path(out_dir or DEFAULT_OUT_DIR).glob("*.csv"))
-    if not files:
-        return pd.DataFrame(columns=COLUMNS)
-    return pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+    """The trial rows of the current evaluation under `out_dir` (default data/results/).
+
+    Exactly the rows the manifest names: per cell (method, scenario, v_d) the rows of its CSV
+    with the cell's config fingerprint and trial seeds. A row that does not parse is reported
+    by file and line; a cell with a missing or duplicated trial is a ValueError (run the
+    evaluation again: it flies what is missing); other CSVs in the folder are ignored with a
+    warning.
+    """
+    out = Path(out_dir or DEFAULT_OUT_DIR)
+    cells = read_manifest(out)
+    if not cells:
+        raise ValueError(f"no results manifest {out / MANIFEST}: run the evaluation (02_evaluate)")
+    wanted = {results_path(out, c["method"], c["scenario"], c["v_d"]) for c in cells}
+    stray = sorted(p.name for p in out.glob("*.csv") if p not in wanted)
+    if stray:
+        warnings.warn(f"{out}: ignoring files not in the current evaluation: {stray}", stacklevel=2)
+    tables, problems = [], []
+    for c in cells:
+        path = results_path(out, c["method"], c["scenario"], c["v_d"])
+        table, bad = read_results(path, (c["method"], c["scenario"], c["v_d"]))
+        for line in bad:
+            warnings.warn(line, stacklevel=2)
+        table = table[(table.config == c["config"]) & table.seed.isin(c["seeds"])]
+        duplicated = sorted(set(table.seed[table.seed.duplicated()]))
+        missing = sorted(set(c["seeds"]) - set(table.seed))
+        if duplicated:
+            problems.append(f"{path}: seeds {duplicated} appear more than once")
+        if missing:
+            problems.append(f"{path}: no valid row for seeds {missing}")
+        tables.append(table)
+    if problems:
+        raise ValueError(
+            "; ".join(problems) + " (run the evaluation again: it flies the missing trials)"
+        )
+    return pd.concat(tables, ignore_index=True)
+
+
+def result_files(out_dir: str | Path) -> list[Path]:
+    """Every file of the current evaluation: the manifest, its CSVs and trajectories."""
+    out = Path(out_dir)
+    files = [out / MANIFEST]
+    for c in read_manifest(out):
+        files.append(results_path(out, c["method"], c["scenario"], c["v_d"]))
+        files += [trajectory_path(out, c["method"], c["scenario"], c["v_d"], k) for k in c["seeds"]]
+    return files
 
 
 def load_trajectory(path: str | Path) -> dict[str, np.ndarray]:
@@ -142,21 +311,15 @@ def load_trajectory(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _write_csv_atomic(df: pd.DataFrame, target: Path) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            df.to_csv(f, index=False)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(target, "w", newline="") as f:
+        df.to_csv(f, index=False)
 
 
-def _read_done(target: Path) -> pd.DataFrame:
-    if not target.exists():
-        return pd.DataFrame(columns=COLUMNS)
-    return pd.read_csv(target, dtype={"config": str})
+def _results_lock(out: Path):
+    """One writer at a time per results folder (held only while a CSV is merged)."""
+    from filelock import FileLock
+
+    return FileLock(out / LOCK)
 
 
 # --- One trial -----------------------------------------------------------------------------
@@ -261,12 +424,18 @@ _CACHE: dict[str, Any] = {}
 _IN_PROCESS_MODEL: Any = None
 
 
+def _drop_cache() -> None:
+    env = _CACHE.get("env")
+    _CACHE.clear()
+    if env is not None:
+        with contextlib.suppress(Exception):
+            env.close()
+
+
 def _env_and_controller(spec: TrialSpec):
     key = (spec.method, spec.scenario, spec.v_d, spec.image_size, spec.policy_path)
     if _CACHE.get("key") != key:
-        if _CACHE.get("env") is not None:
-            _CACHE["env"].close()
-        _CACHE.clear()
+        _drop_cache()
         env = make_env(spec.method, spec.scenario, spec.v_d, spec.image_size)
         if spec.method == "apf":
             from mavca.baseline import APFCATF
@@ -285,10 +454,14 @@ def _compact(a: np.ndarray) -> np.ndarray:
 def run_spec(spec: TrialSpec) -> dict[str, Any]:
     """Fly one trial, save its trajectory, return its CSV row (run in a worker or in-process)."""
     env, controller = _env_and_controller(spec)
-    fields, traj = fly_trial(env, controller, spec.seed)
+    try:
+        fields, traj = fly_trial(env, controller, spec.seed)
+    except BaseException:
+        _drop_cache()  # a half-flown env is never reused by the next trial
+        raise
     target = trajectory_path(spec.out_dir, spec.label, spec.scenario, spec.v_d, spec.seed)
     # float32 halves what is committed; positions stay exact to ~10 um over 200 m.
-    metrics._atomic_savez(target, **{k: _compact(v) for k, v in traj.items()})
+    savez_atomic(target, **{k: _compact(v) for k, v in traj.items()})
     row = dict(method=spec.label, scenario=spec.scenario, v_d=spec.v_d, trial=spec.trial)
     row.update(seed=spec.seed, d_opt=spec.d_opt, config=spec.config, **fields)
     return {k: row[k] for k in COLUMNS}
@@ -375,8 +548,9 @@ def run_grid(
     speeds = [check_speed(v) for v in speeds]
     if label is not None and len(methods) != 1:
         raise ValueError(f"label names one method, got methods {methods}")
-    if int(n_trials) < 1 or int(workers) < 1:
-        raise ValueError(f"n_trials and workers must be >= 1, got {n_trials} and {workers}")
+    for name, value, low in (("n_trials", n_trials, 1), ("workers", workers, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR
     out.mkdir(parents=True, exist_ok=True)
 
@@ -389,17 +563,31 @@ def run_grid(
         if image_size is not None and tuple(image_size) != size:
             raise ValueError(f"image_size {tuple(image_size)} does not match the policy's {size}")
         policy_path = str(policy) if isinstance(policy, str | os.PathLike) else None
-        if policy_path is None and workers > 1:
-            policy_path = str(out / ".policy_for_workers.zip")
-            model.save(policy_path)
     sizes = {"apf": tuple(image_size) if image_size is not None else paper.IMAGE_SIZE}
     if model is not None:
         sizes["sac"] = size
 
     policy_id = {"sac": policy_fingerprint(model)} if model is not None else {}
-    specs, done = _plan(
+    if model is not None and policy_path is None and workers > 1:
+        # named by the weights: two runs at once write the same file, atomically
+        policy_path = str(out / f".policy_for_workers_{policy_id['sac']}.zip")
+        with atomic_path(policy_path) as tmp:
+            model.save(tmp)
+    specs, done, configs = _plan(
         methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id
     )
+    cells = [
+        dict(
+            method=m,
+            scenario=sc,
+            v_d=v,
+            config=config,
+            seeds=list(range(int(seed), int(seed) + int(n_trials))),
+        )
+        for (m, sc, v), config in configs.items()
+    ]
+    with _results_lock(out):
+        _update_manifest(out, cells)
     global _IN_PROCESS_MODEL
     _IN_PROCESS_MODEL = model if workers == 1 else None
     try:
@@ -419,14 +607,16 @@ def run_grid(
 
 
 def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id):
-    """The trials still to fly (longest first) and what is already on disk per group.
+    """The trials still to fly (longest first), what is already on disk per group, and each
+    group's config fingerprint.
 
-    A row on disk counts as flown only if its `config` fingerprint (world geometry, image
-    size, policy weights) matches the current one; stale rows are dropped and flown again.
+    A row on disk counts as flown only if it parses, its `config` fingerprint (world geometry,
+    image size, policy weights) matches the current one and its trajectory file exists; any
+    other row is reported and flown again.
     """
     from mavca.worlds import make_world
 
-    specs, done, x_max = [], {}, {}
+    specs, done, configs, x_max = [], {}, {}, {}
     for scenario in scenarios:
         world = make_world(scenario)
         x_max[scenario] = world.x_max
@@ -435,15 +625,8 @@ def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_
             name = label or method
             parts = [method, metrics.world_hash(world), sizes[method], policy_id.get(method)]
             config = hashlib.sha256(repr(parts).encode()).hexdigest()[:12]
-            table = _read_done(results_path(out, name, scenario, v_d))
-            stale = table.config.astype(str) != config
-            if stale.any():
-                warnings.warn(
-                    f"{results_path(out, name, scenario, v_d)}: {int(stale.sum())} trials were "
-                    "flown with another world, image size or policy; flying them again",
-                    stacklevel=3,
-                )
-                table = table[~stale].reset_index(drop=True)
+            configs[(name, scenario, v_d)] = config
+            table = _flown(out, (name, scenario, v_d), config)
             done[(name, scenario, v_d)] = table
             flown = set(table.seed.astype(int))
             path = policy_path if method == "sac" else None
@@ -465,22 +648,50 @@ def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_
                         )
                     )
     specs.sort(key=lambda s: -paper.i_max_for(x_max[s.scenario], s.v_d))
-    return specs, done
+    return specs, done, configs
+
+
+def _flown(out: Path, group: tuple[str, str, float], config: str) -> pd.DataFrame:
+    """The rows of a group that need not be flown again, with a warning for every other one."""
+    path = results_path(out, *group)
+    table, problems = read_results(path, group)
+    for line in problems:
+        warnings.warn(f"{line}; flying that trial again", stacklevel=4)
+    stale = table.config != config
+    if stale.any():
+        warnings.warn(
+            f"{path}: {int(stale.sum())} trials were flown with another world, image size or "
+            "policy; flying them again",
+            stacklevel=4,
+        )
+    table = table[~stale].drop_duplicates("seed", keep="last")
+    lost = [k for k in table.seed if not trajectory_path(out, *group, k).exists()]
+    if lost:
+        warnings.warn(
+            f"{path}: trajectories of seeds {lost} are missing; flying them again", stacklevel=4
+        )
+    return table[~table.seed.isin(lost)].reset_index(drop=True)
 
 
 def _execute(specs: list[TrialSpec], done: dict, out: Path, workers: int, progress: bool) -> None:
-    """Fly `specs`, appending each finished row to its group's CSV (atomic rewrite)."""
+    """Fly `specs`, merging each finished row into its group's CSV.
+
+    The merge re-reads the CSV under the folder's lock, so two runs that fly trials of one
+    cell at once both keep every row (each writes the file whole, atomically).
+    """
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(specs), disable=not progress, desc="trials", unit="trial")
 
     def record(spec: TrialSpec, row: dict) -> None:
-        new = pd.DataFrame([row])
-        old = done[spec.group]
-        table = pd.concat([old, new], ignore_index=True) if len(old) else new
-        table = table.sort_values("seed").reset_index(drop=True)
+        target = results_path(out, *spec.group)
+        with _results_lock(out):
+            table, _ = read_results(target, spec.group)
+            keep = (table.config == spec.config) & (table.seed != spec.seed)
+            table = pd.concat([table[keep], pd.DataFrame([row])], ignore_index=True)
+            table = table.sort_values("seed").reset_index(drop=True)
+            _write_csv_atomic(table, target)
         done[spec.group] = table
-        _write_csv_atomic(table, results_path(out, *spec.group))
         bar.update(1)
 
     try:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -32,6 +31,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from mavca import paper
+from mavca.atomic import savez_atomic
 from mavca.worlds.primitives import Primitive, World
 
 GROUP_KEYS = ("method", "scenario", "v_d")
@@ -304,18 +304,6 @@ def cached_optimal_path(
         with np.load(path_file) as z:
             return z["path"], float(z["d_opt"])
     path, value = optimal_path(world, resolution, lam, radius)
-    _atomic_savez(path_file, path=path, d_opt=np.float64(value))
+    savez_atomic(path_file, path=path, d_opt=np.float64(value))
     return path, value
 
-
-def _atomic_savez(target: Path, **arrays: np.ndarray) -> None:
-    """np.savez_compressed to a temporary file in the same folder, then rename over `target`."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

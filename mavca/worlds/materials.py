@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import functools
 import os
-import tempfile
 import zlib
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from mavca.atomic import atomic_open
 
 TEXTURE_PX = 256  # side of an ordinary texture [px]
 PITCH_TEXTURE_PX = 1024  # side of the football-pitch texture [px]
@@ -521,16 +522,8 @@ def texture_path(name: str) -> str:
         return str(path)
     from PIL import Image as PILImage  # pillow ships with matplotlib
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{name}.", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            PILImage.fromarray(texture_rgb(name), mode="RGB").save(f, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as f:
+        PILImage.fromarray(texture_rgb(name), mode="RGB").save(f, format="PNG")
     return str(path)
 
 

@@ -1,0 +1,218 @@
+"""Bad state and concurrent runs: each case here once gave a wrong table, a traceback or a lost
+file with no warning (issue: "make results, stamps and resumes trustworthy")."""
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from mavca import atomic, evaluation, metrics
+
+SMALL = (36, 64)
+CELL = ("apf", "PG", 3.5)
+RUN = dict(image_size=SMALL, progress=False)
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("MAVCA_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """Four APF trials of PG at 3.5 m/s (seeds 0-3), flown once for the module."""
+    os.environ.setdefault("MAVCA_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+    out = tmp_path_factory.mktemp("flown")
+    evaluation.run_trials(*CELL, n_trials=4, seed=0, out_dir=out, **RUN)
+    return out
+
+
+@pytest.fixture
+def results(flown, tmp_path):
+    """A private copy of the four flown trials."""
+    return Path(shutil.copytree(flown, tmp_path / "results"))
+
+
+def _csv(out: Path) -> Path:
+    return evaluation.results_path(out, *CELL)
+
+
+def _fly_spy(monkeypatch) -> list[int]:
+    seeds = []
+    real = evaluation.run_spec
+    monkeypatch.setattr(evaluation, "run_spec", lambda spec: seeds.append(spec.seed) or real(spec))
+    return seeds
+
+
+# --- 1. tables use exactly the current evaluation's rows -------------------------------------
+def test_stray_copy_is_ignored_with_a_warning(results):
+    shutil.copy(_csv(results), results / "apf_PG_v3.5.backup.csv")
+    with pytest.warns(UserWarning, match=r"ignoring .*apf_PG_v3\.5\.backup\.csv"):
+        trials = evaluation.load_results(results)
+    assert len(trials) == 4
+    assert metrics.summarize(trials).n_trials.tolist() == [4]
+
+
+def test_fewer_trials_in_the_profile_means_fewer_rows_in_the_table(results, monkeypatch):
+    seeds = _fly_spy(monkeypatch)
+    evaluation.run_trials(*CELL, n_trials=2, seed=0, out_dir=results, **RUN)
+    assert seeds == []  # both are on disk
+    trials = evaluation.load_results(results)
+    assert sorted(trials.seed) == [0, 1]
+    assert metrics.summarize(trials).n_trials.tolist() == [2]
+
+
+def test_rows_of_another_configuration_are_never_mixed_in(results):
+    table = pd.read_csv(_csv(results))
+    table.loc[table.seed == 2, "config"] = "0123456789ab"  # e.g. flown by an older policy
+    table.to_csv(_csv(results), index=False)
+    with pytest.raises(ValueError, match=r"no valid row for seeds \[2\]"):
+        evaluation.load_results(results)
+
+
+def test_a_newer_grid_of_a_method_replaces_its_older_one(results, monkeypatch):
+    """Re-evaluating one scenario: the table holds that run only, not the rest of the old one."""
+    monkeypatch.setattr(evaluation, "run_spec", lambda spec: pytest.fail("nothing to fly"))
+    other = evaluation.results_path(results, "apf", "PG", 3.0)
+    shutil.copy(_csv(results), other)  # an older cell of apf that the new grid leaves out
+    manifest = json.loads((results / evaluation.MANIFEST).read_text())
+    old = dict(manifest["cells"][0], v_d=3.0)
+    (results / evaluation.MANIFEST).write_text(json.dumps({"cells": [*manifest["cells"], old]}))
+    evaluation.run_trials(*CELL, n_trials=4, seed=0, out_dir=results, **RUN)
+    with pytest.warns(UserWarning, match="ignoring"):
+        trials = evaluation.load_results(results)
+    assert set(trials.v_d) == {3.5} and len(trials) == 4
+
+
+def test_duplicate_rows_are_refused(results):
+    with _csv(results).open("a") as f:
+        f.write(_csv(results).read_text().splitlines()[1] + "\n")  # seed 0 twice
+    with pytest.raises(ValueError, match=r"seeds \[0\] appear more than once"):
+        evaluation.load_results(results)
+
+
+# --- 2. one bad cell never flips a success rate ---------------------------------------------
+@pytest.mark.parametrize("bad", ["F", "Flase", ""])
+def test_a_mistyped_bool_is_reported_by_line_and_flown_again(results, flown, monkeypatch, bad):
+    lines = _csv(results).read_text().splitlines()
+    fields = lines[3].split(",")  # seed 2
+    assert fields[6] == "False"  # collision
+    fields[6] = bad
+    lines[3] = ",".join(fields)
+    _csv(results).write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match=rf"apf_PG_v3\.5\.csv:4: collision={bad!r}"):
+        with pytest.raises(ValueError, match=r"no valid row for seeds \[2\]"):
+            evaluation.load_results(results)
+    seeds = _fly_spy(monkeypatch)
+    with pytest.warns(UserWarning, match="flying that trial again"):
+        evaluation.run_trials(*CELL, n_trials=4, seed=0, out_dir=results, **RUN)
+    assert seeds == [2]
+    repaired = metrics.summarize(evaluation.load_results(results))
+    reference = metrics.summarize(evaluation.load_results(flown))
+    assert repaired.SR.tolist() == reference.SR.tolist()
+
+
+def test_a_truncated_row_is_reported_not_read_as_success(results):
+    text = _csv(results).read_text()
+    _csv(results).write_text(text[: text.rindex(",False,")])  # the last row cut mid-way
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        table, problems = evaluation.read_results(_csv(results), CELL)
+    assert len(table) == 3 and problems == [f"{_csv(results)}:5: 8 fields, expected 18"]
+    assert table.collision.dtype == bool and not caught
+
+
+def test_garbage_bytes_name_the_file_and_line(results):
+    with _csv(results).open("ab") as f:
+        f.write(b"\xff\xfe\x00garbage\x9c,1,2\n")
+    table, problems = evaluation.read_results(_csv(results), CELL)
+    assert len(table) == 4
+    assert problems == [f"{_csv(results)}:6: bytes that are not UTF-8 text"]
+
+
+def test_a_damaged_header_loses_the_rows_not_the_run(results):
+    _csv(results).write_bytes(b"\x00\x01 not a csv\n1,2,3\n")
+    table, problems = evaluation.read_results(_csv(results), CELL)
+    assert table.empty and "not a results header" in problems[0]
+
+
+# --- 3. concurrent runs lose nothing --------------------------------------------------------
+def test_two_processes_on_one_cell_keep_every_row(tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import sys
+        from mavca import evaluation
+        evaluation.run_trials("apf", "PG", 3.5, n_trials=3, seed=int(sys.argv[1]),
+                              out_dir=sys.argv[2], image_size={SMALL}, progress=False)
+        """
+    )
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    procs = [
+        subprocess.Popen([sys.executable, "-c", script, str(s), str(tmp_path)], env=env)
+        for s in (0, 3)
+    ]
+    assert [p.wait(timeout=120) for p in procs] == [0, 0]
+    table, problems = evaluation.read_results(_csv(tmp_path), CELL)
+    assert not problems and sorted(table.seed) == [0, 1, 2, 3, 4, 5]
+    trajectories = sorted(p.name for p in _csv(tmp_path).parent.rglob("seed*.npz"))
+    assert len(trajectories) == 6
+    assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
+
+
+def test_atomic_writers_use_unique_temporary_files(tmp_path):
+    target = tmp_path / "stamp.json"
+    with atomic.atomic_path(target) as a, atomic.atomic_path(target) as b:
+        assert a != b and a.parent == b.parent == tmp_path
+        a.write_text("first")
+        b.write_text("second")
+    assert target.read_text() == "first"  # a finished last (outer context)
+    assert [p.name for p in tmp_path.iterdir()] == ["stamp.json"]
+
+
+def test_files_get_the_usual_permissions(results, tmp_path):
+    umask = os.umask(0o022)
+    os.umask(umask)
+    expected = 0o666 & ~umask
+    atomic.write_atomic(tmp_path / "a.txt", "x")
+    atomic.copy_atomic(tmp_path / "a.txt", tmp_path / "b.txt")
+    atomic.savez_atomic(tmp_path / "c.npz", x=[1])
+    for path in (_csv(results), tmp_path / "a.txt", tmp_path / "b.txt", tmp_path / "c.npz"):
+        assert stat.S_IMODE(path.stat().st_mode) == expected, path
+
+
+# --- 4. missing outputs are flown again -----------------------------------------------------
+def test_a_deleted_trajectory_is_flown_again(results, monkeypatch):
+    evaluation.trajectory_path(results, *CELL, 1).unlink()
+    seeds = _fly_spy(monkeypatch)
+    with pytest.warns(UserWarning, match=r"trajectories of seeds \[1\] are missing"):
+        evaluation.run_trials(*CELL, n_trials=4, seed=0, out_dir=results, **RUN)
+    assert seeds == [1] and evaluation.trajectory_path(results, *CELL, 1).exists()
+    assert len(evaluation.load_results(results)) == 4
+
+
+# --- 5. a failed trial never poisons a worker --------------------------------------------------
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "0"])
+def test_a_bad_seed_is_a_value_error(tmp_path, seed):
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        evaluation.run_trials(*CELL, n_trials=1, seed=seed, out_dir=tmp_path, **RUN)
+
+
+def test_a_failed_trial_drops_the_cached_env(tmp_path, monkeypatch):
+    def crash(env, controller, seed):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(evaluation, "fly_trial", crash)
+    with pytest.raises(RuntimeError, match="boom"):
+        evaluation.run_trials(*CELL, n_trials=1, seed=0, out_dir=tmp_path, **RUN)
+    assert evaluation._CACHE == {}
+    monkeypatch.undo()
+    monkeypatch.setenv("MAVCA_CACHE", str(tmp_path / "cache"))
+    assert len(evaluation.run_trials(*CELL, n_trials=1, seed=0, out_dir=tmp_path, **RUN)) == 1
