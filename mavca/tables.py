@@ -33,7 +33,25 @@ def table1(summary: pd.DataFrame) -> pd.DataFrame:
     wide = wide.reindex(columns=pd.MultiIndex.from_product([methods, METRICS]))
     rank = {s: i for i, s in enumerate(SCENARIOS)}
     order = sorted(wide.index, key=lambda vs: (vs[0], rank.get(vs[1], len(rank))))
-    return wide.loc[order]
+    out = wide.loc[order]
+    if "n_trials" in summary.columns:
+        out.attrs["note"] = trials_note(summary)
+    return out
+
+
+def trials_note(summary: pd.DataFrame) -> str:
+    """The trial count behind the cells of a `metrics.summarize` frame, in one sentence."""
+    counts = summary["n_trials"].astype(int)
+    usual = int(counts.mode().max())
+    other = summary[counts != usual]
+    text = f"Trials per cell: {usual}"
+    if len(other):
+        cells = ", ".join(
+            f"{METHOD_NAMES.get(r.method, r.method)} {r.scenario} {r.v_d:g}: {int(r.n_trials)}"
+            for r in other.itertuples()
+        )
+        text += f", except {cells}"
+    return text + "."
 
 
 def mean_sr(summary: pd.DataFrame) -> pd.DataFrame:
@@ -79,6 +97,8 @@ def to_markdown(wide: pd.DataFrame) -> str:
     lines.append("|---|---|" + "---:|" * len(wide.columns))
     for (v_d, scenario), cells in zip(wide.index, _cells(wide, "**{}**"), strict=True):
         lines.append(f"| {v_d:.1f} | {scenario} | " + " | ".join(cells) + " |")
+    if "note" in wide.attrs:
+        lines += ["", wide.attrs["note"]]
     return "\n".join(lines) + "\n"
 
 
@@ -100,7 +120,10 @@ def to_latex(wide: pd.DataFrame) -> str:
             ]
             current = v_d
         out.append(f"{scenario} & " + " & ".join(row) + r" \\")
-    out += [r"\hline", r"\end{tabular}"]
+    out.append(r"\hline")
+    if "note" in wide.attrs:
+        out += [rf"\multicolumn{{{1 + 3 * len(methods)}}}{{l}}{{{wide.attrs['note']}}} \\"]
+    out.append(r"\end{tabular}")
     return "\n".join(out) + "\n"
 
 
@@ -113,7 +136,13 @@ def bootstrap_sr(
     interval from resampling trials within every scenario (a stratified bootstrap).
     """
     rng = np.random.default_rng(seed)
-    ok = ~(trials["collision"].astype(bool) | trials["deviation_exceeded"].astype(bool))
+    for column in ("collision", "deviation_exceeded"):
+        if trials[column].dtype != bool:  # astype(bool) would read the string "False" as True
+            raise ValueError(
+                f"trial column {column!r} must hold booleans, got dtype {trials[column].dtype} "
+                "(read results with mavca.evaluation.load_results)"
+            )
+    ok = ~(trials["collision"] | trials["deviation_exceeded"])
     df = trials.assign(S_n=ok.astype(float))
     alpha = (1.0 - level) / 2.0
     rows = []

@@ -216,3 +216,20 @@ def test_a_failed_trial_drops_the_cached_env(tmp_path, monkeypatch):
     monkeypatch.undo()
     monkeypatch.setenv("MAVCA_CACHE", str(tmp_path / "cache"))
     assert len(evaluation.run_trials(*CELL, n_trials=1, seed=0, out_dir=tmp_path, **RUN)) == 1
+
+
+def test_the_table_states_its_trial_count_per_cell(results):
+    from mavca import tables
+
+    summary = metrics.summarize(evaluation.load_results(results))
+    assert tables.to_markdown(tables.table1(summary)).endswith("\n\nTrials per cell: 4.\n")
+    uneven = pd.concat([summary, summary.assign(v_d=3.0), summary.assign(v_d=2.0, n_trials=3)])
+    assert tables.trials_note(uneven) == "Trials per cell: 4, except APF-CATF PG 2: 3."
+
+
+def test_string_outcomes_are_refused_not_read_as_true(results):
+    from mavca import tables
+
+    trials = evaluation.load_results(results).astype({"collision": str})
+    with pytest.raises(ValueError, match="'collision' must hold booleans"):
+        tables.bootstrap_sr(trials, n_boot=10)
