@@ -56,7 +56,7 @@ def depth_to_voxels(
 ) -> np.ndarray:
     """V(t_i): back-project a depth image into the inertial frame, drop pixels beyond
     `max_depth`, and voxelise. Returns the occupied voxel centres (M, 3)."""
-    from mavca.render import backproject
+    from mavca.camera import backproject
 
     d = np.asarray(depth, dtype=np.float32)
     points = backproject(d, position, rotation, fov_deg, body_fixed=body_fixed, max_depth=max_depth)

@@ -32,6 +32,14 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from mavca import paper
+from mavca.camera import (  # noqa: F401  (re-exported: the renderer's camera conventions)
+    backproject,
+    camera_frame,
+    camera_intrinsics,
+    check_image_size,
+    frustum_planes,
+    vertical_fov_deg,
+)
 from mavca.worlds.primitives import Primitive, World
 
 TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a ~5 m panel
@@ -48,76 +56,6 @@ SKY_RGB = (160, 200, 240)  # outdoor background (open sky)
 INDOOR_BACKGROUND_RGB = (50, 50, 55)  # indoor background: what lies beyond the far plane
 VIEW_NEAR, VIEW_FAR = 0.1, 1000.0  # clipping planes of third-person views [m]
 FALLBACK_RGB = (0.6, 0.6, 0.6)  # flat colour when the materials module is unavailable
-
-
-# --- Camera geometry ------------------------------------------------------------------------
-
-
-def vertical_fov_deg(image_size: tuple[int, int], fov_deg: float) -> float:
-    """Vertical field of view of an (H, W) image with horizontal FoV fov_deg (square pixels)."""
-    h, w = image_size
-    return math.degrees(2.0 * math.atan(math.tan(math.radians(fov_deg) / 2.0) * h / w))
-
-
-def camera_intrinsics(
-    image_size: tuple[int, int], fov_deg: float
-) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) in pixels of an (H, W) image with horizontal FoV fov_deg.
-
-    Pixel (row v, column u) covers [u, u+1) x [v, v+1); a camera-frame point (forward x, left y,
-    up z) lands at u = cx - fx * y / x, v = cy - fy * z / x.
-    """
-    h, w = _check_image_size(image_size)
-    if not 0.0 < fov_deg < 180.0:
-        raise ValueError(f"fov_deg must be in (0, 180), got {fov_deg}")
-    fx = (w / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
-    return fx, fx, w / 2.0, h / 2.0
-
-
-def camera_frame(
-    position: np.ndarray, rotation: np.ndarray, body_fixed: bool = True
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Camera eye, forward and up unit vectors in the inertial frame.
-
-    rotation is R (body -> inertial). Body-fixed: forward = body x, up = body z. Level gimbal:
-    forward = the horizontal heading of body x, up = inertial z.
-    """
-    eye = np.asarray(position, dtype=float).reshape(3)
-    r = np.asarray(rotation, dtype=float).reshape(3, 3)
-    if body_fixed:
-        forward, up = r[:, 0], r[:, 2]
-    else:
-        yaw = math.atan2(r[1, 0], r[0, 0])
-        forward, up = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([0.0, 0.0, 1.0])
-    return eye, forward / np.linalg.norm(forward), up / np.linalg.norm(up)
-
-
-def backproject(
-    depth: np.ndarray,
-    position: np.ndarray,
-    rotation: np.ndarray,
-    fov_deg: float,
-    body_fixed: bool = True,
-    max_depth: float | None = None,
-) -> np.ndarray:
-    """Inertial points (N, 3) seen by the pixels of a z-depth image.
-
-    Pixels at or beyond max_depth (default: 0.999 * the camera's far plane) are dropped; so are
-    non-finite or non-positive depths.
-    """
-    d = np.asarray(depth, dtype=float)
-    if d.ndim != 2:
-        raise ValueError(f"depth must be a 2-D (H, W) array, got shape {d.shape}")
-    fx, fy, cx, cy = camera_intrinsics(d.shape, fov_deg)
-    limit = 0.999 * paper.CAMERA_FAR if max_depth is None else max_depth
-    rows, cols = np.nonzero(np.isfinite(d) & (d > 0.0) & (d < limit))
-    z = d[rows, cols]
-    # camera frame: forward, left, up; pixel centres at +0.5
-    left = -(cols + 0.5 - cx) / fx * z
-    up = -(rows + 0.5 - cy) / fy * z
-    eye, f, u = camera_frame(position, rotation, body_fixed)
-    basis = np.stack([f, np.cross(u, f), u], axis=1)  # columns: forward, left, up
-    return eye + np.stack([z, left, up], axis=1) @ basis.T
 
 
 def projection_matrix(
@@ -142,16 +80,6 @@ def linearise_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     """OpenGL depth buffer values in [0, 1] -> z-depth in metres (1 -> far)."""
     b = np.asarray(buffer, dtype=np.float64)
     return (far * near / (far - (far - near) * b)).astype(np.float32)
-
-
-def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in image_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"image_size must be (H, W) positive ints, got {image_size!r}") from None
-    if h <= 0 or w <= 0 or (h, w) != tuple(image_size):
-        raise ValueError(f"image_size must be (H, W) positive ints, got {image_size!r}")
-    return h, w
 
 
 # --- Meshes: one primitive -> vertices, normals, UVs (texture repeats), triangles -------------
@@ -349,35 +277,6 @@ def _texture_file(material: str) -> str | None:
 # --- The renderer ---------------------------------------------------------------------------
 
 
-def frustum_planes(
-    eye: np.ndarray,
-    forward: np.ndarray,
-    up: np.ndarray,
-    image_size: tuple[int, int],
-    fov_deg: float,
-    near: float,
-    far: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """A view frustum as plane normals (6, 3) and offsets (6,); inside: n.x + d >= 0."""
-    left = np.cross(up, forward)
-    th = math.tan(math.radians(fov_deg) / 2.0)
-    tv = math.tan(math.radians(vertical_fov_deg(image_size, fov_deg)) / 2.0)
-    normals = np.array(
-        [
-            forward * th - left,
-            forward * th + left,
-            forward * tv - up,
-            forward * tv + up,
-            forward,
-            -forward,
-        ]
-    )
-    offsets = -normals @ eye
-    offsets[4] -= near
-    offsets[5] += far
-    return normals, offsets
-
-
 def boxes_in_frustum(
     lo: np.ndarray, hi: np.ndarray, planes: tuple[np.ndarray, np.ndarray]
 ) -> np.ndarray:
@@ -408,7 +307,7 @@ class Renderer:
         far: float = paper.CAMERA_FAR,
         body_fixed: bool = paper.CAMERA_BODY_FIXED,
     ) -> None:
-        self.image_size = _check_image_size(image_size)
+        self.image_size = check_image_size(image_size)
         camera_intrinsics(self.image_size, fov_deg)  # validates fov_deg
         if not 0.0 < near < far:
             raise ValueError(f"need 0 < near < far, got near={near}, far={far}")
@@ -499,7 +398,7 @@ class Renderer:
         fov_deg: float = 60.0,
     ) -> np.ndarray:
         """A third-person RGB view (H, W, 3) from eye to target (horizontal FoV), for figures."""
-        size = _check_image_size(image_size)
+        size = check_image_size(image_size)
         eye, target = np.asarray(eye, float), np.asarray(target, float)
         forward = (target - eye) / np.linalg.norm(target - eye)
         left = np.cross(np.asarray(up, float), forward)

@@ -8,16 +8,8 @@ import numpy as np
 import pytest
 
 from mavca import paper
-from mavca.render import (
-    INDOOR_BACKGROUND_RGB,
-    SKY_RGB,
-    Renderer,
-    backproject,
-    camera_frame,
-    camera_intrinsics,
-    primitive_mesh,
-    vertical_fov_deg,
-)
+from mavca.camera import backproject, camera_frame, camera_intrinsics
+from mavca.render import INDOOR_BACKGROUND_RGB, SKY_RGB, Renderer, primitive_mesh
 from mavca.worlds.primitives import Primitive, World, rpy_to_matrix
 
 SIZE = (144, 256)
@@ -39,14 +31,9 @@ def renderer():
     r.close()
 
 
-def test_intrinsics_of_the_paper_camera():
-    fx, fy, cx, cy = camera_intrinsics(paper.IMAGE_SIZE, paper.FOV_DEG)
-    assert (fx, fy, cx, cy) == pytest.approx((128.0, 128.0, 128.0, 72.0))
-    assert vertical_fov_deg(paper.IMAGE_SIZE, 90.0) == pytest.approx(
-        math.degrees(2 * math.atan(144 / 256))
-    )
+def test_renderer_validates_its_camera():
     with pytest.raises(ValueError, match="fov_deg"):
-        camera_intrinsics(SIZE, 180.0)
+        Renderer((36, 64), fov_deg=180.0)
     with pytest.raises(ValueError, match="image_size"):
         Renderer((0, 64))
     with pytest.raises(ValueError, match="image_size"):
@@ -138,18 +125,6 @@ def test_backprojected_wall_points_have_the_wall_x(renderer):
     points = backproject(depth, position, rot, paper.FOV_DEG, body_fixed=False)
     np.testing.assert_allclose(points[:, 0], 5.0, atol=0.03)
     r.close()
-
-
-def test_backproject_drops_far_pixels_and_keeps_geometry():
-    depth = np.full((4, 8), paper.CAMERA_FAR, dtype=np.float32)
-    depth[1, 2] = 3.0
-    depth[2, 5] = 25.0
-    assert len(backproject(depth, np.zeros(3), np.eye(3), 90.0)) == 2
-    (p,) = backproject(depth, np.zeros(3), np.eye(3), 90.0, max_depth=20.0)
-    fx, fy, cx, cy = camera_intrinsics((4, 8), 90.0)
-    np.testing.assert_allclose(p, [3.0, -(2.5 - cx) / fx * 3.0, -(1.5 - cy) / fy * 3.0])
-    with pytest.raises(ValueError, match="depth"):
-        backproject(np.zeros(5), np.zeros(3), np.eye(3), 90.0)
 
 
 def test_nothing_hit_is_far_and_background_is_sky_outdoors():
