@@ -22,27 +22,25 @@ import torch as th
 
 from mavca import train as T
 from mavca.policy import DepthEncoder
+from mavca.profiles import PROFILE_NAMES, load_profile, with_changes
 
 
 def measure(name: str, env_steps: int, grad_steps: int) -> dict:
     """Time collection and gradient steps for one profile; return the numbers."""
-    profile = T.load_profile(name)
-    th.set_num_threads(profile["torch_threads"])
-    s = profile["sac"]
-    n_envs = profile["env"]["n_envs"]
-    s["buffer_size"] = max(env_steps + n_envs, s["batch_size"]) + n_envs
-    s["learning_starts"] = 10**9  # collection only
+    profile = load_profile(name)
+    th.set_num_threads(profile.torch_threads)
+    n_envs = profile.env.n_envs
+    buffer_size = max(env_steps + n_envs, profile.sac.batch_size) + n_envs
+    profile = with_changes(  # learning_starts: collection only
+        profile, sac={"buffer_size": buffer_size, "learning_starts": 10**9}
+    )
+    s = profile.sac
 
     venv = T.make_vec_env(profile)
-    if profile["policy"]["extractor"] == "pretrained":
-        pre = profile["pretrain"]
+    if profile.pretrained:
+        pre = profile.pretrain
         encoder = DepthEncoder(
-            tuple(profile["env"]["image_size"]),
-            tuple(pre["grid"]),
-            tuple(pre["channels"]),
-            tuple(pre["kernels"]),
-            tuple(pre["strides"]),
-            pre["embed_dim"],
+            profile.env.image_size, pre.grid, pre.channels, pre.kernels, pre.strides, pre.embed_dim
         )
         venv = T.EncodeObservations(venv, encoder)
     model = T._new_model(profile, venv)
@@ -51,30 +49,30 @@ def measure(name: str, env_steps: int, grad_steps: int) -> dict:
     t0 = time.perf_counter()
     model.learn(env_steps, reset_num_timesteps=False)
     collect_s = (time.perf_counter() - t0) / env_steps
-    model.train(1, batch_size=s["batch_size"])  # warm-up
+    model.train(1, batch_size=s.batch_size)  # warm-up
     t0 = time.perf_counter()
-    model.train(grad_steps, batch_size=s["batch_size"])
+    model.train(grad_steps, batch_size=s.batch_size)
     grad_s = (time.perf_counter() - t0) / grad_steps
     venv.close()
 
-    updates_per_transition = s["gradient_steps"] / (s["train_freq"] * n_envs)
+    updates_per_transition = s.gradient_steps / (s.train_freq * n_envs)
     per_step = collect_s + updates_per_transition * grad_s
     return {
         "profile": name,
         "n_envs": n_envs,
-        "batch": s["batch_size"],
+        "batch": s.batch_size,
         "updates/step": updates_per_transition,
         "collect ms/step": 1e3 * collect_s,
         "grad ms/update": 1e3 * grad_s,
         "steps/s": 1.0 / per_step,
         "grad share": updates_per_transition * grad_s / per_step,
-        "hours for total_steps": profile["total_steps"] * per_step / 3600,
+        "hours for total_steps": profile.total_steps * per_step / 3600,
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--profiles", nargs="+", default=["smoke", "cpu"], choices=T.PROFILE_NAMES)
+    parser.add_argument("--profiles", nargs="+", default=["smoke", "cpu"], choices=PROFILE_NAMES)
     parser.add_argument("--env-steps", type=int, default=500, help="timed transitions")
     parser.add_argument("--grad-steps", type=int, default=50, help="timed gradient steps")
     args = parser.parse_args()

@@ -19,12 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
 from mavca.atomic import write_atomic
+from mavca.profiles import PROFILE_NAMES, check_profile_name, load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
-PROFILES = ("smoke", "cpu", "paper")
 STAGES = ("00_environments", "01_train", "02_evaluate", "03_tables", "04_figures")
 DEPENDS = {
     "00_environments": (),
@@ -33,13 +31,6 @@ DEPENDS = {
     "03_tables": ("02_evaluate",),
     "04_figures": ("01_train", "02_evaluate"),
 }
-
-
-def check_profile(profile: str) -> str:
-    """Return the profile name, or raise ValueError naming the valid ones."""
-    if profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; valid profiles: {', '.join(PROFILES)}")
-    return profile
 
 
 def check_stage(stage: str) -> str:
@@ -76,11 +67,11 @@ def stage_parameters(
     profile: str, stage: str, retrain: bool = False, out_root: str | Path = ROOT
 ) -> dict:
     """The notebook parameters of one stage: the profile's values plus the output paths."""
-    spec = yaml.safe_load((ROOT / "mavca" / "profiles" / f"{profile}.yaml").read_text())
+    spec = load_profile(check_profile_name(profile))
     import papermill as pm
 
     declared = pm.inspect_notebook(str(ROOT / "notebooks" / f"{stage}.ipynb"))
-    params = dict(spec.get("pipeline", {}).get(stage.split("_", 1)[1], {}))
+    params = dict(getattr(spec.pipeline, stage.split("_", 1)[1]))
     unknown = sorted(set(params) - set(declared))
     if unknown:
         raise ValueError(
@@ -127,7 +118,7 @@ def run(
     """
     import papermill as pm
 
-    check_profile(profile)
+    check_profile_name(profile)
     stages = [check_stage(only)] if only else list(STAGES)
     where = paths(profile, out_root)
     ran = []
@@ -167,7 +158,7 @@ def run(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Reproduce the study: notebooks 00-04.")
-    parser.add_argument("--profile", default="cpu", help=f"one of {', '.join(PROFILES)}")
+    parser.add_argument("--profile", default="cpu", help=f"one of {', '.join(PROFILE_NAMES)}")
     parser.add_argument(
         "--retrain", action="store_true", help="train instead of using the shipped policy"
     )
@@ -175,7 +166,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out-root", default=str(ROOT), help="where data/, figures/ are written")
     args = parser.parse_args(argv)
     try:
-        check_profile(args.profile)
+        check_profile_name(args.profile)
         if args.only:
             check_stage(args.only)
     except ValueError as err:

@@ -2,8 +2,8 @@
 
     python -m mavca.train --profile cpu --out runs/cpu [--resume] [--seed 0] [--total-steps N]
 
-A profile (mavca/profiles/{smoke,cpu,paper}.yaml) holds every hyperparameter; `load_profile`
-checks it against `SCHEMA`. Two ways to train, chosen by `policy.extractor`:
+A profile (`mavca.profiles`: mavca/profiles/{smoke,cpu,paper}.yaml) holds every hyperparameter.
+Two ways to train, chosen by `policy.extractor`:
 
 - "resnet34" / "compact": SAC on pixels, the image encoder shared by actor and critic (Fig. 2)
   and trained by the critic's loss (`mavca.policy.SharedEncoderSACPolicy`).
@@ -21,7 +21,6 @@ atomically; `resume=True` continues from the latest), logs/ (CSV + TensorBoard),
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
 import functools
 import io
@@ -46,7 +45,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from mavca import paper
 from mavca.atomic import write_atomic
 from mavca.policy import (
-    ENCODER_DRIVERS,
     EXTRACTORS,
     DepthEncoder,
     PretrainedEncoderExtractor,
@@ -55,174 +53,12 @@ from mavca.policy import (
     save_depth_encoder,
     to_nchw,
 )
+from mavca.profiles import PROFILE_NAMES, Profile, ProfileSource, load_profile, with_changes
 
-PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
-PROFILE_NAMES = ("smoke", "cpu", "paper")
-VEC_ENVS = ("dummy", "subproc")
-DEVICES = ("cpu", "cuda", "auto")  # torch device of the SAC networks ("auto": cuda if present)
-DRIVERS = (*ENCODER_DRIVERS, "separate")
-MAVCA_ENV = "mavca/Teleop-v0"  # "separate": one encoder each (SB3's default)
-
-# Every key a profile must have; `pipeline` (parameters of the notebooks) is optional and
-# passed through unchecked. `pretrain` is null unless policy.extractor == "pretrained".
-SCHEMA: dict[str, Any] = {
-    "name": str,
-    "seed": int,
-    "total_steps": int,
-    "torch_threads": int,
-    "device": str,
-    "checkpoint_freq": int,
-    "memory_fraction": float,
-    "env": {
-        "id": str,
-        "scenario": str,
-        "v_d": float,
-        "image_size": list,
-        "eval_noise": bool,
-        "n_envs": int,
-        "vec_env": str,
-        "kwargs": dict,
-    },
-    "policy": {"extractor": str, "extractor_kwargs": dict, "net_arch": list, "encoder_driver": str},
-    "sac": {
-        "learning_rate": float,
-        "buffer_size": int,
-        "batch_size": int,
-        "learning_starts": int,
-        "train_freq": int,
-        "gradient_steps": int,
-        "gamma": float,
-        "tau": float,
-        "ent_coef": (str, float),
-        "target_entropy": (str, float),
-        "optimize_memory_usage": bool,
-    },
-    "eval": {"freq": int, "n_worlds": int, "first_seed": int, "eval_noise": bool},
-    "pretrain": {
-        "n_frames": int,
-        "max_episode_steps": int,
-        "noise_std": list,
-        "noise_rho": float,
-        "apf_fraction": float,
-        "grid": list,
-        "depth_max": float,
-        "embed_dim": int,
-        "channels": list,
-        "kernels": list,
-        "strides": list,
-        "epochs": int,
-        "batch_size": int,
-        "learning_rate": float,
-        "val_fraction": float,
-        "seed": int,
-    },
-}
-OPTIONAL_SECTIONS = ("pipeline",)
-
-
-# --- Profiles ----------------------------------------------------------------------------
-
-
-def load_profile(profile: str | Path | dict) -> dict:
-    """A checked, independent copy of a profile given by name, YAML path or dict."""
-    if isinstance(profile, dict):
-        spec = copy.deepcopy(profile)
-    elif str(profile) in PROFILE_NAMES:
-        spec = yaml.safe_load((PROFILES_DIR / f"{profile}.yaml").read_text())
-    elif str(profile).endswith((".yaml", ".yml")) and Path(profile).is_file():
-        spec = yaml.safe_load(Path(profile).read_text())
-    else:
-        raise ValueError(
-            f"unknown profile {profile!r}; valid profiles: {', '.join(PROFILE_NAMES)} "
-            "(or a path to a .yaml file, or a dict)"
-        )
-    check_profile(spec)
-    return spec
-
-
-def check_profile(spec: dict) -> None:
-    """ValueError naming the problem when a profile misses, adds or mistypes a key."""
-    _check_section(spec, SCHEMA, "profile", skip=OPTIONAL_SECTIONS, nullable=("pretrain",))
-    p = spec
-    _choice(p["policy"]["extractor"], tuple(EXTRACTORS), "policy.extractor")
-    _choice(p["policy"]["encoder_driver"], DRIVERS, "policy.encoder_driver")
-    _choice(p["env"]["vec_env"], VEC_ENVS, "env.vec_env")
-    _choice(p["device"], DEVICES, "device")
-    for key in ("total_steps", "torch_threads", "checkpoint_freq"):
-        _positive(p[key], key)
-    for key in ("n_envs",):
-        _positive(p["env"][key], f"env.{key}")
-    for key in ("buffer_size", "batch_size", "train_freq", "gradient_steps"):
-        _positive(p["sac"][key], f"sac.{key}")
-    _positive(p["eval"]["freq"], "eval.freq")
-    if not 0 < p["memory_fraction"] <= 1:
-        raise ValueError(f"memory_fraction must be in (0, 1], got {p['memory_fraction']}")
-    size = p["env"]["image_size"]
-    if len(size) != 2 or not all(isinstance(n, int) and n >= 8 for n in size):
-        raise ValueError(f"env.image_size must be [height, width], integers >= 8; got {size}")
-    pretrained = p["policy"]["extractor"] == "pretrained"
-    if pretrained != (p["pretrain"] is not None):
-        raise ValueError(
-            "the 'pretrain' section is required for, and only for, extractor 'pretrained'"
-        )
-    if pretrained and p["policy"]["extractor_kwargs"]:
-        raise ValueError(
-            "extractor 'pretrained' takes its architecture from 'pretrain': "
-            "leave extractor_kwargs {}"
-        )
-
-
-def _check_section(
-    spec: Any, schema: dict, where: str, skip: tuple = (), nullable: tuple = ()
-) -> None:
-    if not isinstance(spec, dict):
-        raise ValueError(f"{where} must be a mapping, got {type(spec).__name__}")
-    keys = set(spec) - set(skip)
-    missing, unknown = sorted(set(schema) - keys), sorted(keys - set(schema))
-    if missing or unknown:
-        raise ValueError(
-            f"{where}: missing keys {missing}, unknown keys {unknown}; valid keys: {sorted(schema)}"
-        )
-    for key, kind in schema.items():
-        value = spec[key]
-        if isinstance(kind, dict):
-            if value is None and key in nullable:
-                continue
-            _check_section(value, kind, f"{where}.{key}")
-            continue
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-            spec[key] = value = float(value)
-        if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
-            names = " or ".join(k.__name__ for k in kinds)
-            raise ValueError(f"{where}.{key} must be {names}, got {value!r}")
-
-
-def _choice(value: str, valid: tuple, name: str) -> None:
-    if value not in valid:
-        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-
-
-def _positive(value: int, name: str) -> None:
-    if value <= 0:
-        raise ValueError(f"{name} must be positive, got {value}")
+MAVCA_ENV = "mavca/Teleop-v0"
 
 
 # --- Environments ------------------------------------------------------------------------
-
-
-def env_kwargs(profile: dict, **overrides: Any) -> dict:
-    """Keyword arguments of gym.make for the profile's training env."""
-    e = profile["env"]
-    kwargs = {
-        "scenario": e["scenario"],
-        "v_d": e["v_d"],
-        "image_size": tuple(e["image_size"]),
-        "eval_noise": e["eval_noise"],
-        **e["kwargs"],
-    }
-    kwargs.update(overrides)
-    return kwargs
 
 
 def make_env(env_id: str, kwargs: dict) -> gym.Env:
@@ -232,11 +68,11 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
     return Monitor(gym.make(env_id, **kwargs))
 
 
-def make_vec_env(profile: dict, n_envs: int | None = None) -> VecEnv:
+def make_vec_env(profile: Profile, n_envs: int | None = None) -> VecEnv:
     """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc"."""
-    n = profile["env"]["n_envs"] if n_envs is None else n_envs
-    fns = [functools.partial(make_env, profile["env"]["id"], env_kwargs(profile)) for _ in range(n)]
-    if n > 1 and profile["env"]["vec_env"] == "subproc":
+    n = profile.env.n_envs if n_envs is None else n_envs
+    fns = [functools.partial(make_env, profile.env.id, profile.env.gym_kwargs()) for _ in range(n)]
+    if n > 1 and profile.env.vec_env == "subproc":
         return SubprocVecEnv(fns)
     return DummyVecEnv(fns)
 
@@ -358,7 +194,7 @@ def tracking_action(state: np.ndarray) -> np.ndarray:
 
 
 def collect_depth_frames(
-    profile: dict, n_frames: int, seed: int, progress: bool = False
+    profile: Profile, n_frames: int, seed: int, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
 
@@ -370,26 +206,26 @@ def collect_depth_frames(
     """
     from mavca.baseline import APFCATF
 
-    pre = profile["pretrain"]
-    env = gym.make(profile["env"]["id"], **env_kwargs(profile, with_depth=True))
+    pre = profile.pretrain
+    env = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True))
     apf = APFCATF()
     rng = np.random.default_rng(seed)
-    h, w = profile["env"]["image_size"]
+    h, w = profile.env.image_size
     images = np.empty((n_frames, h, w, 3), np.uint8)
-    targets = np.empty((n_frames, *pre["grid"]), np.float32)
+    targets = np.empty((n_frames, *pre.grid), np.float32)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
-    i, rho = 0, pre["noise_rho"]
+    i, rho = 0, pre.noise_rho
     while i < n_frames:
         obs, info = env.reset(seed=int(rng.integers(2**31)))
-        use_apf = rng.random() < pre["apf_fraction"]
-        sigma, noise = rng.uniform(*pre["noise_std"]), np.zeros(3)
-        for _ in range(pre["max_episode_steps"]):
+        use_apf = rng.random() < pre.apf_fraction
+        sigma, noise = rng.uniform(*pre.noise_std), np.zeros(3)
+        for _ in range(pre.max_episode_steps):
             images[i] = obs["image"]
-            targets[i] = depth_targets(obs["depth"][None], tuple(pre["grid"]), pre["depth_max"])[0]
+            targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
             i += 1
             if i == n_frames:
                 break
@@ -408,26 +244,26 @@ def collect_depth_frames(
 
 
 def fit_depth_encoder(
-    images: np.ndarray, targets: np.ndarray, profile: dict, progress: bool = False
+    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
 ) -> tuple[DepthEncoder, dict]:
     """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report)."""
-    pre = profile["pretrain"]
-    th.manual_seed(pre["seed"])
-    n_val = max(1, int(round(pre["val_fraction"] * len(images))))
+    pre = profile.pretrain
+    th.manual_seed(pre.seed)
+    n_val = max(1, int(round(pre.val_fraction * len(images))))
     x, y = th.as_tensor(images), th.as_tensor(targets)
     x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
     encoder = DepthEncoder(
-        tuple(profile["env"]["image_size"]),
-        grid=tuple(pre["grid"]),
-        channels=tuple(pre["channels"]),
-        kernels=tuple(pre["kernels"]),
-        strides=tuple(pre["strides"]),
-        embed_dim=pre["embed_dim"],
+        profile.env.image_size,
+        grid=pre.grid,
+        channels=pre.channels,
+        kernels=pre.kernels,
+        strides=pre.strides,
+        embed_dim=pre.embed_dim,
     )
-    optimizer = th.optim.Adam(encoder.parameters(), lr=pre["learning_rate"])
-    generator = th.Generator().manual_seed(pre["seed"])
-    epochs = range(pre["epochs"])
+    optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
+    generator = th.Generator().manual_seed(pre.seed)
+    epochs = range(pre.epochs)
     if progress:
         from tqdm.auto import tqdm
 
@@ -437,8 +273,8 @@ def fit_depth_encoder(
         encoder.train()
         order = th.randperm(len(x_tr), generator=generator)
         losses = []
-        for k in range(0, len(order), pre["batch_size"]):
-            idx = order[k : k + pre["batch_size"]]
+        for k in range(0, len(order), pre.batch_size):
+            idx = order[k : k + pre.batch_size]
             loss = th.nn.functional.mse_loss(encoder(to_nchw(x_tr[idx], False)), y_tr[idx])
             optimizer.zero_grad()
             loss.backward()
@@ -459,22 +295,22 @@ def fit_depth_encoder(
     return encoder.eval(), report
 
 
-def pretrain_encoder(profile: str | dict, out_path: str | Path, progress: bool = True) -> dict:
+def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: bool = True) -> dict:
     """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
     (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean)."""
     profile = load_profile(profile)
-    pre = profile["pretrain"]
+    pre = profile.pretrain
     if pre is None:
-        raise ValueError(f"profile {profile['name']!r} has no 'pretrain' section")
+        raise ValueError(f"profile {profile.name!r} has no 'pretrain' section")
     t0 = time.time()
-    images, targets = collect_depth_frames(profile, pre["n_frames"], pre["seed"], progress)
+    images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
     t_data = time.time() - t0
     encoder, report = fit_depth_encoder(images, targets, profile, progress)
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".tmp")
-    save_depth_encoder(encoder, tmp, grid=pre["grid"], depth_max=pre["depth_max"])
+    save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     os.replace(tmp, out_path)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
@@ -493,48 +329,48 @@ def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 5
 # --- Models ------------------------------------------------------------------------------
 
 
-def sac_kwargs(profile: dict) -> dict:
+def sac_kwargs(profile: Profile) -> dict:
     """SAC constructor arguments from the profile's `sac` section."""
-    s = profile["sac"]
+    s = profile.sac
     return {
-        "learning_rate": s["learning_rate"],
-        "buffer_size": s["buffer_size"],
-        "batch_size": s["batch_size"],
-        "learning_starts": s["learning_starts"],
-        "train_freq": s["train_freq"],
-        "gradient_steps": s["gradient_steps"],
-        "gamma": s["gamma"],
-        "tau": s["tau"],
-        "ent_coef": s["ent_coef"],
-        "target_entropy": s["target_entropy"],
-        "optimize_memory_usage": s["optimize_memory_usage"],
+        "learning_rate": s.learning_rate,
+        "buffer_size": s.buffer_size,
+        "batch_size": s.batch_size,
+        "learning_starts": s.learning_starts,
+        "train_freq": s.train_freq,
+        "gradient_steps": s.gradient_steps,
+        "gamma": s.gamma,
+        "tau": s.tau,
+        "ent_coef": s.ent_coef,
+        "target_entropy": s.target_entropy,
+        "optimize_memory_usage": s.optimize_memory_usage,
         **(
             {"replay_buffer_kwargs": {"handle_timeout_termination": False}}
-            if s["optimize_memory_usage"]
+            if s.optimize_memory_usage
             else {}
         ),
     }
 
 
-def pixel_policy(profile: dict, portable: bool = False) -> tuple[type, dict]:
+def pixel_policy(profile: Profile, portable: bool = False) -> tuple[type, dict]:
     """(policy class, policy_kwargs) of the pixel policy. portable=True drops file paths (the
     weights they name live in the saved model's state dict)."""
-    pol = profile["policy"]
-    name = pol["extractor"]
+    pol = profile.policy
+    name = pol.extractor
     kwargs: dict[str, Any] = {
-        "net_arch": list(pol["net_arch"]),
+        "net_arch": list(pol.net_arch),
         "normalize_images": False,  # the extractors scale and normalise themselves
         "features_extractor_class": EXTRACTORS[name],
     }
     if name == "pretrained":
-        pre = profile["pretrain"]
-        arch = {k: list(pre[k]) for k in ("grid", "channels", "kernels", "strides")}
+        pre = profile.pretrain
+        arch = {k: list(getattr(pre, k)) for k in ("grid", "channels", "kernels", "strides")}
         kwargs["features_extractor_kwargs"] = {
-            "encoder_kwargs": {**arch, "embed_dim": pre["embed_dim"]}
+            "encoder_kwargs": {**arch, "embed_dim": pre.embed_dim}
         }
         kwargs["share_features_extractor"] = True
         return SAC.policy_aliases["MultiInputPolicy"], kwargs
-    fx = dict(pol["extractor_kwargs"])
+    fx = dict(pol.extractor_kwargs)
     if portable and "weights_path" in fx:
         fx["weights_path"] = None
     elif fx.get("weights_path") and not Path(fx["weights_path"]).is_file():
@@ -544,10 +380,10 @@ def pixel_policy(profile: dict, portable: bool = False) -> tuple[type, dict]:
         )
         fx["weights_path"] = None
     kwargs["features_extractor_kwargs"] = fx
-    if pol["encoder_driver"] == "separate":
+    if pol.encoder_driver == "separate":
         kwargs["share_features_extractor"] = False
         return SAC.policy_aliases["MultiInputPolicy"], kwargs
-    kwargs["encoder_driver"] = pol["encoder_driver"]
+    kwargs["encoder_driver"] = pol.encoder_driver
     return SharedEncoderSACPolicy, kwargs
 
 
@@ -566,7 +402,7 @@ class _SpacesEnv(gym.Env):
 
 
 def export_pixel_policy(
-    model: SAC, encoder: DepthEncoder, observation_space: spaces.Dict, profile: dict
+    model: SAC, encoder: DepthEncoder, observation_space: spaces.Dict, profile: Profile
 ) -> SAC:
     """An SB3 SAC model on {"image", "state"} equal to `model` (trained on encoded features).
 
@@ -631,24 +467,24 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
 class HeldOutEval(BaseCallback):
     """Every `freq` steps: one episode per held-out corridor; log, append to eval.csv, keep best."""
 
-    def __init__(self, profile: dict, out_dir: Path, encoder: DepthEncoder | None) -> None:
+    def __init__(self, profile: Profile, out_dir: Path, encoder: DepthEncoder | None) -> None:
         super().__init__()
-        self.freq, self.out_dir, self.encoder = profile["eval"]["freq"], out_dir, encoder
+        self.freq, self.out_dir, self.encoder = profile.eval.freq, out_dir, encoder
         self.profile = profile
         self.envs: list[gym.Env] | None = None
         self.next_eval = 0
 
     def _on_training_start(self) -> None:
-        ev = self.profile["eval"]
+        ev = self.profile.eval
         if self.envs is None:
-            if self.profile["env"]["id"] == MAVCA_ENV:
-                worlds = held_out_worlds(ev["n_worlds"], ev["first_seed"])
+            if self.profile.env.id == MAVCA_ENV:
+                worlds = held_out_worlds(ev.n_worlds, ev.first_seed)
             else:  # another env (tests): its own default instance, reset with the eval seeds
-                worlds = [None] * ev["n_worlds"]
+                worlds = [None] * ev.n_worlds
             self.envs = [
                 gym.make(
-                    self.profile["env"]["id"],
-                    **env_kwargs(self.profile, eval_noise=ev["eval_noise"], world=w),
+                    self.profile.env.id,
+                    **self.profile.env.gym_kwargs(eval_noise=ev.eval_noise, world=w),
                 )
                 for w in worlds
             ]
@@ -662,7 +498,7 @@ class HeldOutEval(BaseCallback):
 
     def evaluate(self) -> dict:
         controller = Controller(self.model, self.encoder)
-        first = self.profile["eval"]["first_seed"]
+        first = self.profile.eval.first_seed
         runs = [run_episode(env, controller, seed=first + k) for k, env in enumerate(self.envs)]
         row = {
             "step": self.num_timesteps,
@@ -757,7 +593,7 @@ class TqdmProgress(BaseCallback):
 
 
 def train(
-    profile: str | Path | dict,
+    profile: ProfileSource,
     out_dir: str | Path,
     resume: bool = False,
     seed: int | None = None,
@@ -772,10 +608,9 @@ def train(
     """
     profile = load_profile(profile)
     if seed is not None:
-        profile["seed"] = int(seed)
+        profile = with_changes(profile, seed=int(seed))
     if total_steps is not None:
-        _positive(int(total_steps), "total_steps")
-        profile["total_steps"] = int(total_steps)
+        profile = with_changes(profile, total_steps=int(total_steps))
     out_dir = Path(out_dir)
     ckpt_dir = out_dir / "checkpoints"
     latest = latest_checkpoint(ckpt_dir) if resume else None
@@ -785,22 +620,22 @@ def train(
         )
     t_start = time.time()
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile, sort_keys=False))
-    th.set_num_threads(profile["torch_threads"])
+    write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile.to_dict(), sort_keys=False))
+    th.set_num_threads(profile.torch_threads)
 
     venv = make_vec_env(profile)
     image_space = venv.observation_space
-    pretrained = profile["policy"]["extractor"] == "pretrained"
+    pretrained = profile.pretrained
     if latest is None:  # before anything big is allocated or computed
         space = image_space
         if pretrained:
-            dim = profile["pretrain"]["embed_dim"] + image_space["state"].shape[0]
+            dim = profile.pretrain.embed_dim + image_space["state"].shape[0]
             space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        s = profile["sac"]
+        s = profile.sac
         needed = replay_buffer_bytes(
-            space, venv.action_space, s["buffer_size"], s["optimize_memory_usage"]
+            space, venv.action_space, s.buffer_size, s.optimize_memory_usage
         )
-        check_replay_buffer_fits(needed, profile["memory_fraction"])
+        check_replay_buffer_fits(needed, profile.memory_fraction)
 
     encoder = None
     if pretrained:
@@ -810,7 +645,7 @@ def train(
         encoder = load_depth_encoder(encoder_path)
         venv = EncodeObservations(venv, encoder)
     if latest is not None:
-        model = SAC.load(ckpt_dir / latest["model"], env=venv, device=profile["device"])
+        model = SAC.load(ckpt_dir / latest["model"], env=venv, device=profile.device)
         model.load_replay_buffer(ckpt_dir / latest["buffer"])
     else:
         model = _new_model(profile, venv)
@@ -820,12 +655,12 @@ def train(
     )
 
     callbacks = [
-        AtomicCheckpoint(ckpt_dir, profile["checkpoint_freq"]),
+        AtomicCheckpoint(ckpt_dir, profile.checkpoint_freq),
         HeldOutEval(profile, out_dir, encoder),
     ]
     if progress_bar:
-        callbacks.append(TqdmProgress(profile["total_steps"]))
-    remaining = profile["total_steps"] - model.num_timesteps
+        callbacks.append(TqdmProgress(profile.total_steps))
+    remaining = profile.total_steps - model.num_timesteps
     if remaining > 0:
         model.learn(
             remaining, callback=CallbackList(callbacks), reset_num_timesteps=False, log_interval=1
@@ -846,7 +681,9 @@ def train(
     return out_dir / "policy.zip"
 
 
-def _write_train_info(out_dir: Path, profile: dict, first: int, last: int, seconds: float) -> None:
+def _write_train_info(
+    out_dir: Path, profile: Profile, first: int, last: int, seconds: float
+) -> None:
     """train_info.json: seed, steps, wall time summed over resumed segments, best evaluation,
     the encoder's pre-training report."""
     path = out_dir / "train_info.json"
@@ -856,13 +693,13 @@ def _write_train_info(out_dir: Path, profile: dict, first: int, last: int, secon
     best = max(reversed(rows), key=lambda r: r["success_rate"], default=None)  # the kept one
     encoder_report = out_dir / "encoder.json"
     info = {
-        "seed": profile["seed"],
-        "total_steps": profile["total_steps"],
+        "seed": profile.seed,
+        "total_steps": profile.total_steps,
         "num_timesteps": last,
         "wall_seconds": round(sum(s["seconds"] for s in segments), 1),
         "segments": segments,
-        "torch_threads": profile["torch_threads"],
-        "n_envs": profile["env"]["n_envs"],
+        "torch_threads": profile.torch_threads,
+        "n_envs": profile.env.n_envs,
         "best_eval": best,
     }
     if encoder_report.is_file():
@@ -871,17 +708,17 @@ def _write_train_info(out_dir: Path, profile: dict, first: int, last: int, secon
     write_atomic(path, json.dumps(info, indent=1))
 
 
-def _new_model(profile: dict, venv: VecEnv) -> SAC:
-    if profile["policy"]["extractor"] == "pretrained":
-        policy, kwargs = "MlpPolicy", {"net_arch": list(profile["policy"]["net_arch"])}
+def _new_model(profile: Profile, venv: VecEnv) -> SAC:
+    if profile.pretrained:
+        policy, kwargs = "MlpPolicy", {"net_arch": list(profile.policy.net_arch)}
     else:
         policy, kwargs = pixel_policy(profile)
     model = SAC(
         policy,
         venv,
         policy_kwargs=kwargs,
-        seed=profile["seed"],
-        device=profile["device"],
+        seed=profile.seed,
+        device=profile.device,
         verbose=0,
         **sac_kwargs(profile),
     )

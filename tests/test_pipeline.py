@@ -7,12 +7,7 @@ import sys
 import pytest
 
 from mavca import pipeline
-
-
-@pytest.mark.parametrize("bad", ["fast", "", "CPU"])
-def test_unknown_profile_names_the_valid_ones(bad):
-    with pytest.raises(ValueError, match="smoke, cpu, paper"):
-        pipeline.check_profile(bad)
+from mavca.profiles import PROFILE_NAMES
 
 
 def test_stage_names():
@@ -32,7 +27,7 @@ def test_cli_rejects_bad_arguments():
 
 
 def test_every_profile_gives_every_stage_its_parameters():
-    for profile in pipeline.PROFILES:
+    for profile in PROFILE_NAMES:
         for stage in pipeline.STAGES:
             params = pipeline.stage_parameters(profile, stage)
             assert params["profile"] == profile

@@ -1,4 +1,4 @@
-"""Training: profiles, the memory guard, encoder pre-training, end-to-end runs on a fake env of
+"""Training: the memory guard, encoder pre-training, end-to-end runs on a fake env of
 the Teleop spaces, the pixel-policy export and exact resume."""
 
 import json
@@ -10,6 +10,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
+from mavca import profiles as P
 from mavca import train as T
 from mavca.policy import DepthEncoder, PretrainedEncoderExtractor, ResNet34Extractor
 
@@ -87,64 +88,15 @@ class FakeTeleopEnv(gym.Env):
 gym.register(FAKE_ID, entry_point=FakeTeleopEnv)
 
 
-def fake(profile: str, **changes) -> dict:
+def fake(profile: str, **changes) -> P.Profile:
     """A named profile pointed at the fake env, at toy sizes."""
-    p = T.load_profile(profile)
-    p["env"].update(id=FAKE_ID, image_size=[36, 64], n_envs=1, vec_env="dummy")
-    p["eval"].update(freq=100, n_worlds=2)
-    p["checkpoint_freq"] = 100
-    for section, values in changes.items():
-        if isinstance(values, dict):
-            p[section].update(values)
-        else:
-            p[section] = values
-    return p
-
-
-# --- Profiles ----------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("name", T.PROFILE_NAMES)
-def test_shipped_profiles_are_valid(name):
-    p = T.load_profile(name)
-    assert p["name"] == name
-    assert p["policy"]["net_arch"] == [256, 128, 64]
-    assert p["env"]["v_d"] == 2.0
-
-
-def test_paper_profile_is_the_paper():
-    p = T.load_profile("paper")
-    assert p["policy"]["extractor"] == "resnet34"
-    assert p["env"]["image_size"] == [144, 256]
-    assert p["sac"]["batch_size"] == 256 and p["total_steps"] == 1_000_000
-
-
-def test_unknown_profile_names_the_valid_ones():
-    with pytest.raises(ValueError, match="smoke, cpu, paper"):
-        T.load_profile("gpu")
-
-
-def test_profile_key_errors():
-    p = T.load_profile("smoke")
-    del p["sac"]["batch_size"]
-    with pytest.raises(ValueError, match=r"sac: missing keys \['batch_size'\]"):
-        T.load_profile(p)
-    p = T.load_profile("smoke")
-    p["sac"]["batchsize"] = 3
-    with pytest.raises(ValueError, match=r"unknown keys \['batchsize'\]"):
-        T.load_profile(p)
-    p = T.load_profile("smoke")
-    p["sac"]["batch_size"] = "big"
-    with pytest.raises(ValueError, match="sac.batch_size must be int"):
-        T.load_profile(p)
-    p = T.load_profile("smoke")
-    p["policy"]["extractor"] = "vgg"
-    with pytest.raises(ValueError, match="valid: resnet34, compact, pretrained"):
-        T.load_profile(p)
-    p = T.load_profile("smoke")
-    p["pretrain"] = None
-    with pytest.raises(ValueError, match="pretrain"):
-        T.load_profile(p)
+    p = P.with_changes(
+        profile,
+        env={"id": FAKE_ID, "image_size": [36, 64], "n_envs": 1, "vec_env": "dummy"},
+        eval={"freq": 100, "n_worlds": 2},
+        checkpoint_freq=100,
+    )
+    return P.with_changes(p, **changes)
 
 
 # --- Memory guard ------------------------------------------------------------------------
@@ -163,10 +115,10 @@ def test_memory_guard_raises_and_paper_buffer_fits_128_gb():
     with pytest.raises(MemoryError, match="lower sac.buffer_size"):
         T.check_replay_buffer_fits(2 * 2**30, fraction=0.5, available=3 * 2**30)
     T.check_replay_buffer_fits(1 * 2**30, fraction=0.5, available=3 * 2**30)
-    p = T.load_profile("paper")
-    obs = FakeTeleopEnv(image_size=tuple(p["env"]["image_size"])).observation_space
-    needed = T.replay_buffer_bytes(obs, spaces.Box(-1, 1, (3,)), p["sac"]["buffer_size"])
-    T.check_replay_buffer_fits(needed, p["memory_fraction"], available=128 * 10**9)
+    p = P.load_profile("paper")
+    obs = FakeTeleopEnv(image_size=p.env.image_size).observation_space
+    needed = T.replay_buffer_bytes(obs, spaces.Box(-1, 1, (3,)), p.sac.buffer_size)
+    T.check_replay_buffer_fits(needed, p.memory_fraction, available=128 * 10**9)
 
 
 def test_train_stops_before_allocating_a_too_large_buffer(tmp_path):
@@ -288,11 +240,13 @@ def test_compact_pixel_sac_on_fake_env(tmp_path):
 
 
 def test_paper_profile_runs_a_few_steps_at_tiny_size(tmp_path):
-    p = T.load_profile("paper")
-    p["env"].update(id=FAKE_ID, image_size=[32, 32])
-    p["sac"].update(buffer_size=100, batch_size=4, learning_starts=20)
-    p["eval"].update(freq=10**6, n_worlds=1)
-    p["checkpoint_freq"] = 10**6
+    p = P.with_changes(
+        "paper",
+        env={"id": FAKE_ID, "image_size": [32, 32]},
+        sac={"buffer_size": 100, "batch_size": 4, "learning_starts": 20},
+        eval={"freq": 10**6, "n_worlds": 1},
+        checkpoint_freq=10**6,
+    )
     model = SAC.load(T.train(p, tmp_path / "run", total_steps=24, progress_bar=False))
     assert model.num_timesteps == 24
     extractor = model.policy.actor.features_extractor

@@ -1,0 +1,108 @@
+"""Profiles: the shipped files load and are what they claim; bad keys and values are
+ValueErrors naming the valid ones; changes are checked like the files."""
+
+import dataclasses
+
+import pytest
+import yaml
+
+from mavca import profiles as P
+
+
+@pytest.mark.parametrize("name", P.PROFILE_NAMES)
+def test_shipped_profiles_are_valid(name):
+    p = P.load_profile(name)
+    assert p.name == name
+    assert p.policy.net_arch == (256, 128, 64)
+    assert p.env.v_d == 2.0
+
+
+@pytest.mark.parametrize("name", P.PROFILE_NAMES)
+def test_to_dict_gives_back_the_file(name):
+    raw = yaml.safe_load((P.PROFILES_DIR / f"{name}.yaml").read_text())
+    assert P.load_profile(name).to_dict() == raw
+    assert P.load_profile(raw) == P.load_profile(name)
+
+
+def test_paper_profile_is_the_paper():
+    p = P.load_profile("paper")
+    assert p.policy.extractor == "resnet34"
+    assert p.env.image_size == (144, 256)
+    assert p.sac.batch_size == 256 and p.total_steps == 1_000_000
+
+
+def test_unknown_profile_names_the_valid_ones():
+    with pytest.raises(ValueError, match="smoke, cpu, paper"):
+        P.load_profile("gpu")
+
+
+@pytest.mark.parametrize("bad", ["fast", "", "CPU"])
+def test_unknown_profile_name_names_the_valid_ones(bad):
+    with pytest.raises(ValueError, match="smoke, cpu, paper"):
+        P.check_profile_name(bad)
+
+
+def test_profile_key_errors():
+    p = P.load_profile("smoke").to_dict()
+    del p["sac"]["batch_size"]
+    with pytest.raises(ValueError, match=r"sac: missing keys \['batch_size'\]"):
+        P.load_profile(p)
+    p = P.load_profile("smoke").to_dict()
+    p["sac"]["batchsize"] = 3
+    with pytest.raises(ValueError, match=r"unknown keys \['batchsize'\]"):
+        P.load_profile(p)
+    p = P.load_profile("smoke").to_dict()
+    p["sac"]["batch_size"] = "big"
+    with pytest.raises(ValueError, match="sac.batch_size must be int"):
+        P.load_profile(p)
+    p = P.load_profile("smoke").to_dict()
+    p["policy"]["extractor"] = "vgg"
+    with pytest.raises(ValueError, match="valid: resnet34, compact, pretrained"):
+        P.load_profile(p)
+    p = P.load_profile("smoke").to_dict()
+    p["pretrain"] = None
+    with pytest.raises(ValueError, match="pretrain"):
+        P.load_profile(p)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"device": "tpu"}, "valid: cpu, cuda, auto"),
+        ({"env": {"vec_env": "ray"}}, "valid: dummy, subproc"),
+        ({"env": {"image_size": [36]}}, "env.image_size must be a list of 2 values"),
+        ({"env": {"image_size": [4, 64]}}, "integers >= 8"),
+        ({"sac": {"gamma": "0.9"}}, "sac.gamma must be float"),
+        ({"sac": {"ent_coef": True}}, "sac.ent_coef must be str or float"),
+        ({"eval": {"freq": 0}}, "eval.freq must be positive"),
+        ({"memory_fraction": 1.5}, r"memory_fraction must be in \(0, 1\]"),
+        ({"pipeline": {"tabels": {}}}, r"unknown keys \['tabels'\].*'tables'"),
+        ({"policy": {"extractor_kwargs": {"features": 8}}}, "leave extractor_kwargs"),
+    ],
+)
+def test_bad_values_name_the_valid_ones(changes, message):
+    with pytest.raises(ValueError, match=message):
+        P.with_changes("smoke", **changes)
+
+
+def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
+    p = P.with_changes("cpu", sac={"batch_size": 32, "gamma": 1}, total_steps=10)
+    assert p.sac.batch_size == 32 and p.sac.gamma == 1.0 and isinstance(p.sac.gamma, float)
+    assert p.total_steps == 10 and p.sac.tau == P.load_profile("cpu").sac.tau
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.sac.batch_size = 64
+    # several changes are checked together: compact without a pretrain section is valid
+    q = P.with_changes("cpu", policy={"extractor": "compact"}, pretrain=None)
+    assert q.pretrain is None and not q.pretrained
+
+
+def test_gym_kwargs_of_the_env_section():
+    env = P.load_profile("cpu").env
+    kwargs = env.gym_kwargs(with_depth=True)
+    assert kwargs == {
+        "scenario": "train",
+        "v_d": 2.0,
+        "image_size": (36, 64),
+        "eval_noise": True,
+        "with_depth": True,
+    }
