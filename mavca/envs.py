@@ -18,6 +18,10 @@ from mavca.worlds import World, check_scenario, make_world
 COMMAND_FORWARD_MAX = max(paper.EVAL_SPEEDS)
 COMMAND_LATERAL_MAX = 1.5
 COMMAND_VERTICAL_MAX = 1.0
+# [R] Slowest accepted v_d [m/s]: a quarter of the paper's training speed (2 m/s; it evaluates
+# 2-3.5 m/s). Episodes last i_max = ceil(f_s x_max / v_d) steps, so a vanishing speed would be
+# an endless episode; at 0.5 m/s a corridor takes 1800 steps (6 min of flight).
+V_D_MIN = 0.5
 
 
 class TeleopEnv(gym.Env):
@@ -74,8 +78,11 @@ class TeleopEnv(gym.Env):
     ## Arguments
     - `scenario`: "train" (a new random corridor every reset), "empty", "TL1".."TL4",
       "TU1".."TU4", "FP", "PG" (see `mavca.SCENARIOS`).
-    - `v_d`: requested speed along x [m/s]. `image_size`: (H, W), default (144, 256).
+    - `v_d`: requested speed along x [m/s], at least `V_D_MIN` = 0.5 (below it an episode would
+      last for ever). `image_size`: (H, W), default (144, 256).
     - `with_depth`: also return the depth image. `eval_noise`: the two noises of Sec. IV-C.
+      These switches (and `body_fixed_camera`) must be bools: a string such as "False" is a
+      ValueError, not True.
     - `world`: a `World` to fly instead of a named scenario (tests, custom scenes).
     - `body_fixed_camera`: False keeps the camera level (a gimbal).
     - `render_mode`: "rgb_array" makes `render()` return the last camera frame.
@@ -105,9 +112,9 @@ class TeleopEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.with_depth = bool(with_depth)
-        self.eval_noise = bool(eval_noise)
-        self.body_fixed_camera = bool(body_fixed_camera)
+        self.with_depth = check_flag("with_depth", with_depth)
+        self.eval_noise = check_flag("eval_noise", eval_noise)
+        self.body_fixed_camera = check_flag("body_fixed_camera", body_fixed_camera)
         self.v_d = np.array([self.speed, 0.0, 0.0])
 
         h, w = self.image_size
@@ -180,9 +187,12 @@ class TeleopEnv(gym.Env):
         return None
 
     def close(self) -> None:
+        """Free the renderer; a later `reset()` builds the world again from scratch."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self._collider = None
+        self._loaded = None
 
     # --- extras --------------------------------------------------------------------------
     @property
@@ -274,17 +284,24 @@ def _sweep_points(start: dynamics.MAVState, u: np.ndarray) -> np.ndarray:
 
 
 def check_speed(v_d: float) -> float:
-    """v_d as a float, or ValueError: it must be a finite positive speed."""
+    """v_d as a float, or ValueError: a finite speed of at least V_D_MIN m/s."""
     try:
-        speed = float(v_d)
+        speed = float(v_d) if not isinstance(v_d, bool | str) else math.nan
     except (TypeError, ValueError):
         speed = math.nan
-    if not math.isfinite(speed) or speed <= 0:
+    if not math.isfinite(speed) or speed < V_D_MIN:
         raise ValueError(
-            f"v_d must be a finite positive speed in m/s (the paper uses {paper.EVAL_SPEEDS}), "
-            f"got {v_d!r}"
+            f"v_d must be a finite positive speed >= {V_D_MIN:g} m/s (the paper uses "
+            f"{paper.EVAL_SPEEDS}), got {v_d!r}"
         )
     return speed
+
+
+def check_flag(name: str, value: bool) -> bool:
+    """A switch must be a real bool: bool("False") is True, so strings are refused."""
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def check_command(v: float | np.ndarray) -> np.ndarray:

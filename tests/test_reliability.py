@@ -233,3 +233,32 @@ def test_string_outcomes_are_refused_not_read_as_true(results):
     trials = evaluation.load_results(results).astype({"collision": str})
     with pytest.raises(ValueError, match="'collision' must hold booleans"):
         tables.bootstrap_sr(trials, n_boot=10)
+
+
+# --- 6. the env's arguments and life cycle --------------------------------------------------
+@pytest.mark.parametrize("flag", ["with_depth", "eval_noise", "body_fixed_camera"])
+@pytest.mark.parametrize("value", ["False", "false", 0, None])
+def test_env_switches_must_be_bools(flag, value):
+    from mavca.envs import TeleopEnv
+
+    with pytest.raises(ValueError, match=f"{flag} must be True or False"):
+        TeleopEnv(scenario="empty", image_size=SMALL, **{flag: value})
+
+
+@pytest.mark.parametrize("v_d", [1e-9, 0.49, True, "2.0"])
+def test_a_vanishing_speed_is_refused(v_d):
+    from mavca.envs import TeleopEnv
+
+    with pytest.raises(ValueError, match=r"v_d must be a finite positive speed >= 0\.5"):
+        TeleopEnv(scenario="empty", v_d=v_d, image_size=SMALL)
+
+
+def test_reset_after_close_flies_the_same_world():
+    from mavca.envs import TeleopEnv
+
+    env = TeleopEnv(scenario="PG", v_d=3.5, image_size=SMALL)
+    first, _ = env.reset(seed=1)
+    env.close()
+    again, _ = env.reset(seed=1)
+    env.close()
+    assert (again["image"] == first["image"]).all()  # the world is drawn, not an empty scene
