@@ -23,6 +23,7 @@ import torch as th
 from mavca import train as T
 from mavca.policy import DepthEncoder
 from mavca.profiles import PROFILE_NAMES, load_profile, with_changes
+from mavca.vecenv import EncodeObservations, make_vec_env
 
 
 def measure(name: str, env_steps: int, grad_steps: int) -> dict:
@@ -36,13 +37,13 @@ def measure(name: str, env_steps: int, grad_steps: int) -> dict:
     )
     s = profile.sac
 
-    venv = T.make_vec_env(profile)
+    venv = make_vec_env(profile)
     if profile.pretrained:
         pre = profile.pretrain
         encoder = DepthEncoder(
             profile.env.image_size, pre.grid, pre.channels, pre.kernels, pre.strides, pre.embed_dim
         )
-        venv = T.EncodeObservations(venv, encoder)
+        venv = EncodeObservations(venv, encoder)
     model = T._new_model(profile, venv)
 
     model.learn(n_envs * 2)  # warm-up: first resets, worker start-up

@@ -7,7 +7,7 @@ Every extractor maps the observation tuple o = {I, s} to concat(image features, 
   (nothing is ever downloaded). Global average pool -> 512 features.
 - `CompactCNNExtractor`: a small conv stack for CPU training, trained end to end.
 - `PretrainedEncoderExtractor`: a compact CNN first trained by supervision to predict a coarse
-  depth grid from the RGB frame (see `mavca.train.pretrain_encoder`), then frozen.
+  depth grid from the RGB frame (see `mavca.pretrain`), then frozen.
 
 The extractors take raw 0..255 images (build the policy with ``normalize_images=False``) in
 either layout (H, W, 3) or (3, H, W); scaling and normalisation happen inside.

@@ -8,21 +8,22 @@ Two ways to train, chosen by `policy.extractor`:
 - "resnet34" / "compact": SAC on pixels, the image encoder shared by actor and critic (Fig. 2)
   and trained by the critic's loss (`mavca.policy.SharedEncoderSACPolicy`).
 - "pretrained": an encoder is first trained by supervision to predict a coarse depth grid from
-  the RGB frame (`pretrain_encoder`), then frozen. Since it never changes, SAC trains on its
-  features (computed once per env step, `EncodeObservations`) and the gradient steps only touch
+  the RGB frame (`mavca.pretrain`), then frozen. Since it never changes, SAC trains on its
+  features (computed once per env step, `mavca.vecenv.EncodeObservations`) and the gradient
+  steps only touch
   small MLPs. At the end the encoder and the heads are assembled into an ordinary SB3 model that
   takes the RGB frame and the 12-d state (`export_pixel_policy`).
 
 Outputs in `out_dir`: policy.zip (the deployable final policy), best_policy.zip (best held-out
 evaluation), eval.csv, encoder.pt (+ encoder.json), checkpoints/ (model + replay buffer, written
 atomically; `resume=True` continues from the latest), logs/ (CSV + TensorBoard), profile.yaml.
+Before the replay buffer is allocated, `mavca.memory` checks that it fits.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import functools
 import io
 import json
 import os
@@ -39,291 +40,23 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv
+from tqdm.auto import tqdm
 
-from mavca import paper
 from mavca.atomic import write_atomic
+from mavca.memory import check_replay_buffer_fits, replay_buffer_bytes
 from mavca.policy import (
     EXTRACTORS,
     DepthEncoder,
     PretrainedEncoderExtractor,
     SharedEncoderSACPolicy,
     load_depth_encoder,
-    save_depth_encoder,
-    to_nchw,
 )
+from mavca.pretrain import pretrain_encoder
 from mavca.profiles import PROFILE_NAMES, Profile, ProfileSource, load_profile, with_changes
+from mavca.vecenv import EncodeObservations, encode_batch, held_out_worlds, make_vec_env
 
 MAVCA_ENV = "mavca/Teleop-v0"
-
-
-# --- Environments ------------------------------------------------------------------------
-
-
-def make_env(env_id: str, kwargs: dict) -> gym.Env:
-    """Build one env; module-level so that SubprocVecEnv workers can unpickle it."""
-    import mavca  # noqa: F401  (registers mavca/Teleop-v0 in worker processes)
-
-    return Monitor(gym.make(env_id, **kwargs))
-
-
-def make_vec_env(profile: Profile, n_envs: int | None = None) -> VecEnv:
-    """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc"."""
-    n = profile.env.n_envs if n_envs is None else n_envs
-    fns = [functools.partial(make_env, profile.env.id, profile.env.gym_kwargs()) for _ in range(n)]
-    if n > 1 and profile.env.vec_env == "subproc":
-        return SubprocVecEnv(fns)
-    return DummyVecEnv(fns)
-
-
-def held_out_worlds(n: int, first_seed: int) -> list:
-    """n training-like corridors from generator seeds that training never draws from.
-
-    Training corridors come from each env's own `np_random` stream; these come from
-    `default_rng(first_seed + k)`, so they are new instances of the training distribution (not
-    TL1-TL4, whose layouts are reserved for the evaluation of Table I).
-    """
-    from mavca.worlds import make_world
-
-    return [make_world("train", rng=np.random.default_rng(first_seed + k)) for k in range(n)]
-
-
-class EncodeObservations(VecEnvWrapper):
-    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32)."""
-
-    def __init__(self, venv: VecEnv, encoder: DepthEncoder) -> None:
-        state_dim = venv.observation_space["state"].shape[0]
-        space = spaces.Box(-np.inf, np.inf, (encoder.embed_dim + state_dim,), np.float32)
-        super().__init__(venv, observation_space=space)
-        self.encoder = encoder.eval().requires_grad_(False)
-
-    def encode(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        return encode_batch(self.encoder, obs["image"], obs["state"])
-
-    def reset(self) -> np.ndarray:
-        return self.encode(self.venv.reset())
-
-    def step_wait(self):  # noqa: ANN201 (VecEnv signature)
-        obs, rewards, dones, infos = self.venv.step_wait()
-        for info in infos:
-            if "terminal_observation" in info:
-                last = info["terminal_observation"]
-                info["terminal_observation"] = self.encode({k: v[None] for k, v in last.items()})[0]
-        return self.encode(obs), rewards, dones, infos
-
-
-def encode_batch(encoder: DepthEncoder, images: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """concat(embedding, state) for a batch of HWC uint8 images and their states."""
-    with th.no_grad():
-        z = encoder.embed(to_nchw(th.as_tensor(images), channels_first=False)).numpy()
-    return np.concatenate([z, np.asarray(states, dtype=np.float32).reshape(len(z), -1)], axis=1)
-
-
-# --- Memory guard ------------------------------------------------------------------------
-
-
-def replay_buffer_bytes(
-    observation_space: spaces.Space,
-    action_space: spaces.Box,
-    buffer_size: int,
-    optimize_memory_usage: bool = False,
-) -> int:
-    """Bytes SB3's (Dict)ReplayBuffer allocates: observations and next observations (once when
-    optimize_memory_usage, which SB3 supports for Box observations only), float32 actions,
-    rewards, dones and timeouts."""
-    if isinstance(observation_space, spaces.Dict):
-        obs = sum(
-            int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in observation_space.values()
-        )
-        copies = 2
-    else:
-        obs = int(np.prod(observation_space.shape)) * np.dtype(observation_space.dtype).itemsize
-        copies = 1 if optimize_memory_usage else 2
-    other = (int(np.prod(action_space.shape)) + 3) * 4
-    return buffer_size * (copies * obs + other)
-
-
-def available_memory_bytes() -> int:
-    """MemAvailable of the machine (psutil when present, else /proc/meminfo)."""
-    try:
-        import psutil
-
-        return int(psutil.virtual_memory().available)
-    except ImportError:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-        raise RuntimeError("cannot read the available memory") from None
-
-
-def check_replay_buffer_fits(needed: int, fraction: float, available: int | None = None) -> None:
-    """MemoryError before allocation when the buffer exceeds `fraction` of the free memory."""
-    available = available_memory_bytes() if available is None else available
-    if needed > fraction * available:
-        raise MemoryError(
-            f"the replay buffer needs {needed / 2**30:.1f} GiB but only "
-            f"{available / 2**30:.1f} GiB "
-            f"are available (the limit is memory_fraction={fraction} of it); lower sac.buffer_size "
-            "or env.image_size in the profile"
-        )
-
-
-# --- Supervised encoder pre-training ------------------------------------------------------
-
-
-def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
-    """Coarse proximity grid: per cell, 1 - min(depth, depth_max) / depth_max (1 = touching).
-
-    depth: (N, H, W) metres; H and W are cropped to multiples of the grid.
-    """
-    n, h, w = depth.shape
-    rows, cols = grid
-    d = depth[:, : h - h % rows, : w - w % cols]
-    cells = d.reshape(n, rows, d.shape[1] // rows, cols, d.shape[2] // cols).min(axis=(2, 4))
-    return (1.0 - np.minimum(cells, depth_max) / depth_max).astype(np.float32)
-
-
-def tracking_action(state: np.ndarray) -> np.ndarray:
-    """The baseline's tracking cascade without avoidance (eq. 9-11 with dist_min > delta_2),
-    as an action in [-1, 1]^3."""
-    e_p, e_v, a = state[0:3], state[3:6], state[9:12]
-    v_ref_minus_v = -paper.K_P * e_p - e_v  # -K_p e_p + v_d - v
-    u = paper.K_A * (paper.K_V * v_ref_minus_v - a)
-    return np.clip(u / paper.J_MAX, -1.0, 1.0)
-
-
-def collect_depth_frames(
-    profile: Profile, n_frames: int, seed: int, progress: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
-
-    Each episode (a new corridor) is flown by one of two behaviours, both with an AR(1) jerk
-    perturbation of a random scale: the APF-CATF baseline (with probability `apf_fraction`; it
-    reads the ground-truth depth, so it flies deep into the corridor and past obstacles) or the
-    tracking cascade alone (which runs into what is on the line, for close-up views). Frames thus
-    cover what SAC meets: on and off the line, tilted, near and far from obstacles.
-    """
-    from mavca.baseline import APFCATF
-
-    pre = profile.pretrain
-    env = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True))
-    apf = APFCATF()
-    rng = np.random.default_rng(seed)
-    h, w = profile.env.image_size
-    images = np.empty((n_frames, h, w, 3), np.uint8)
-    targets = np.empty((n_frames, *pre.grid), np.float32)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
-    i, rho = 0, pre.noise_rho
-    while i < n_frames:
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        use_apf = rng.random() < pre.apf_fraction
-        sigma, noise = rng.uniform(*pre.noise_std), np.zeros(3)
-        for _ in range(pre.max_episode_steps):
-            images[i] = obs["image"]
-            targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
-            i += 1
-            if i == n_frames:
-                break
-            noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
-            base = apf.act(obs, info) if use_apf else tracking_action(obs["state"])
-            action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
-            obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                break
-        if bar is not None:
-            bar.update(i - bar.n)
-    env.close()
-    if bar is not None:
-        bar.close()
-    return images, targets
-
-
-def fit_depth_encoder(
-    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
-) -> tuple[DepthEncoder, dict]:
-    """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
-    (the last corridors flown, never trained on) validate it. Returns (encoder, report)."""
-    pre = profile.pretrain
-    th.manual_seed(pre.seed)
-    n_val = max(1, int(round(pre.val_fraction * len(images))))
-    x, y = th.as_tensor(images), th.as_tensor(targets)
-    x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
-    encoder = DepthEncoder(
-        profile.env.image_size,
-        grid=pre.grid,
-        channels=pre.channels,
-        kernels=pre.kernels,
-        strides=pre.strides,
-        embed_dim=pre.embed_dim,
-    )
-    optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
-    generator = th.Generator().manual_seed(pre.seed)
-    epochs = range(pre.epochs)
-    if progress:
-        from tqdm.auto import tqdm
-
-        epochs = tqdm(epochs, desc="fit encoder", unit="epoch")
-    history = []
-    for _ in epochs:
-        encoder.train()
-        order = th.randperm(len(x_tr), generator=generator)
-        losses = []
-        for k in range(0, len(order), pre.batch_size):
-            idx = order[k : k + pre.batch_size]
-            loss = th.nn.functional.mse_loss(encoder(to_nchw(x_tr[idx], False)), y_tr[idx])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            losses.append(loss.item())
-        history.append(
-            {"train_mse": float(np.mean(losses)), "val_mse": _depth_mse(encoder, x_val, y_val)}
-        )
-    val_var = float(((y_val - y_val.mean(0)) ** 2).mean())
-    report = {
-        "n_frames": len(images),
-        "n_val": n_val,
-        "train_mse": history[-1]["train_mse"],
-        "val_mse": history[-1]["val_mse"],
-        "val_r2": 1.0 - history[-1]["val_mse"] / max(val_var, 1e-12),
-        "history": history,
-    }
-    return encoder.eval(), report
-
-
-def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: bool = True) -> dict:
-    """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
-    (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean)."""
-    profile = load_profile(profile)
-    pre = profile.pretrain
-    if pre is None:
-        raise ValueError(f"profile {profile.name!r} has no 'pretrain' section")
-    t0 = time.time()
-    images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
-    t_data = time.time() - t0
-    encoder, report = fit_depth_encoder(images, targets, profile, progress)
-    report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
-    os.replace(tmp, out_path)
-    write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
-    return report
-
-
-def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:
-    encoder.eval()
-    total = 0.0
-    with th.no_grad():
-        for k in range(0, len(x), batch):
-            pred = encoder(to_nchw(x[k : k + batch], False))
-            total += float(((pred - y[k : k + batch]) ** 2).sum())
-    return total / y.numel()
 
 
 # --- Models ------------------------------------------------------------------------------
@@ -575,8 +308,6 @@ class TqdmProgress(BaseCallback):
         self.total, self.bar = total, None
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
-
         self.bar = tqdm(
             total=self.total, initial=self.num_timesteps, unit="step", desc="SAC", smoothing=0.05
         )

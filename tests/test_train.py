@@ -10,9 +10,15 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
+from mavca import memory, pretrain, vecenv
 from mavca import profiles as P
 from mavca import train as T
-from mavca.policy import DepthEncoder, PretrainedEncoderExtractor, ResNet34Extractor
+from mavca.policy import (
+    DepthEncoder,
+    PretrainedEncoderExtractor,
+    ResNet34Extractor,
+    load_depth_encoder,
+)
 
 th.set_num_threads(1)
 FAKE_ID = "mavca-test/FakeTeleop-v0"
@@ -106,19 +112,21 @@ def test_replay_buffer_bytes_closed_form():
     obs = FakeTeleopEnv(image_size=(36, 64)).observation_space
     act = spaces.Box(-1, 1, (3,), np.float32)
     per_obs = 36 * 64 * 3 + 12 * 4
-    assert T.replay_buffer_bytes(obs, act, 1000) == 1000 * (2 * per_obs + 6 * 4)
+    assert memory.replay_buffer_bytes(obs, act, 1000) == 1000 * (2 * per_obs + 6 * 4)
     flat = spaces.Box(-np.inf, np.inf, (76,), np.float32)
-    assert T.replay_buffer_bytes(flat, act, 10, optimize_memory_usage=True) == 10 * (76 * 4 + 24)
+    assert memory.replay_buffer_bytes(flat, act, 10, optimize_memory_usage=True) == 10 * (
+        76 * 4 + 24
+    )
 
 
 def test_memory_guard_raises_and_paper_buffer_fits_128_gb():
     with pytest.raises(MemoryError, match="lower sac.buffer_size"):
-        T.check_replay_buffer_fits(2 * 2**30, fraction=0.5, available=3 * 2**30)
-    T.check_replay_buffer_fits(1 * 2**30, fraction=0.5, available=3 * 2**30)
+        memory.check_replay_buffer_fits(2 * 2**30, fraction=0.5, available=3 * 2**30)
+    memory.check_replay_buffer_fits(1 * 2**30, fraction=0.5, available=3 * 2**30)
     p = P.load_profile("paper")
     obs = FakeTeleopEnv(image_size=p.env.image_size).observation_space
-    needed = T.replay_buffer_bytes(obs, spaces.Box(-1, 1, (3,)), p.sac.buffer_size)
-    T.check_replay_buffer_fits(needed, p.memory_fraction, available=128 * 10**9)
+    needed = memory.replay_buffer_bytes(obs, spaces.Box(-1, 1, (3,)), p.sac.buffer_size)
+    memory.check_replay_buffer_fits(needed, p.memory_fraction, available=128 * 10**9)
 
 
 def test_train_stops_before_allocating_a_too_large_buffer(tmp_path):
@@ -134,17 +142,17 @@ def test_depth_targets_closed_form():
     depth = np.full((1, 4, 6), 30.0)
     depth[0, 0, 0] = 5.0  # cell (0, 0) of a 2 x 3 grid
     depth[0, 3, 5] = 0.0  # cell (1, 2)
-    target = T.depth_targets(depth, (2, 3), depth_max=20.0)
+    target = pretrain.depth_targets(depth, (2, 3), depth_max=20.0)
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
 def test_tracking_action_from_hover_accelerates_along_x():
     state = np.zeros(12, np.float32)
     state[3] = -2.0  # e_v = v - v_d at rest
-    np.testing.assert_allclose(T.tracking_action(state), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(pretrain.tracking_action(state), [1.0, 0.0, 0.0])
     state = np.zeros(12, np.float32)
     state[1] = 1.0  # 1 m to the left of the line, moving at v_d
-    np.testing.assert_allclose(T.tracking_action(state), [0.0, -0.15, 0.0])
+    np.testing.assert_allclose(pretrain.tracking_action(state), [0.0, -0.15, 0.0])
 
 
 def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
@@ -161,7 +169,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
             "strides": [2, 2],
         },
     )
-    report = T.pretrain_encoder(p, tmp_path / "enc.pt", progress=False)
+    report = pretrain.pretrain_encoder(p, tmp_path / "enc.pt", progress=False)
     assert report["n_frames"] == 600 and report["n_val"] == 120
     assert report["val_r2"] > 0.3
     assert json.loads((tmp_path / "enc.json").read_text())["val_mse"] == report["val_mse"]
@@ -190,7 +198,7 @@ def test_smoke_profile_end_to_end_and_export(tmp_path):
     assert isinstance(pixel.policy.actor.features_extractor, PretrainedEncoderExtractor)
     # the exported policy acts like the feature-space model it came from
     features = SAC.load(run / "checkpoints" / f"model_{250}.zip")
-    encoder = T.load_depth_encoder(run / "encoder.pt")
+    encoder = load_depth_encoder(run / "encoder.pt")
     env = FakeTeleopEnv()
     for seed in range(3):
         obs, _ = env.reset(seed=seed)
@@ -260,7 +268,7 @@ def test_encode_observations_wrapper_shapes():
     encoder = DepthEncoder(
         (36, 64), grid=(1, 8), channels=(4,), kernels=(3,), strides=(2,), embed_dim=8
     )
-    venv = T.EncodeObservations(DummyVecEnv([FakeTeleopEnv, FakeTeleopEnv]), encoder)
+    venv = vecenv.EncodeObservations(DummyVecEnv([FakeTeleopEnv, FakeTeleopEnv]), encoder)
     assert venv.observation_space.shape == (20,)
     obs = venv.reset()
     assert obs.shape == (2, 20) and obs.dtype == np.float32

@@ -1,0 +1,175 @@
+"""Supervised pre-training of the frozen image encoder (policy extractor "pretrained").
+
+Pixel SAC on a CPU is bound by the CNN's gradient steps. The cpu profile therefore trains its
+encoder once, by supervision, as the paper leans on ImageNet for its ResNet-34: it flies random
+training corridors (`collect_depth_frames`), renders each frame with its ground-truth depth,
+and fits a small CNN (`mavca.policy.DepthEncoder`) to predict a coarse grid of the per-cell
+minimum depth from the RGB frame (`fit_depth_encoder`). `mavca.train` then freezes it and SAC
+trains only the MLP heads on its embedding. The profile's `pretrain` section holds every value.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from tqdm.auto import tqdm
+
+from mavca import paper
+from mavca.atomic import write_atomic
+from mavca.baseline import APFCATF
+from mavca.policy import DepthEncoder, save_depth_encoder, to_nchw
+from mavca.profiles import Profile, ProfileSource, load_profile
+
+
+def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
+    """Coarse proximity grid: per cell, 1 - min(depth, depth_max) / depth_max (1 = touching).
+
+    depth: (N, H, W) metres; H and W are cropped to multiples of the grid.
+    """
+    n, h, w = depth.shape
+    rows, cols = grid
+    d = depth[:, : h - h % rows, : w - w % cols]
+    cells = d.reshape(n, rows, d.shape[1] // rows, cols, d.shape[2] // cols).min(axis=(2, 4))
+    return (1.0 - np.minimum(cells, depth_max) / depth_max).astype(np.float32)
+
+
+def tracking_action(state: np.ndarray) -> np.ndarray:
+    """The baseline's tracking cascade without avoidance (eq. 9-11 with dist_min > delta_2),
+    as an action in [-1, 1]^3."""
+    e_p, e_v, a = state[0:3], state[3:6], state[9:12]
+    v_ref_minus_v = -paper.K_P * e_p - e_v  # -K_p e_p + v_d - v
+    u = paper.K_A * (paper.K_V * v_ref_minus_v - a)
+    return np.clip(u / paper.J_MAX, -1.0, 1.0)
+
+
+def collect_depth_frames(
+    profile: Profile, n_frames: int, seed: int, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
+
+    Each episode (a new corridor) is flown by one of two behaviours, both with an AR(1) jerk
+    perturbation of a random scale: the APF-CATF baseline (with probability `apf_fraction`; it
+    reads the ground-truth depth, so it flies deep into the corridor and past obstacles) or the
+    tracking cascade alone (which runs into what is on the line, for close-up views). Frames thus
+    cover what SAC meets: on and off the line, tilted, near and far from obstacles.
+    """
+    pre = profile.pretrain
+    env = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True))
+    apf = APFCATF()
+    rng = np.random.default_rng(seed)
+    h, w = profile.env.image_size
+    images = np.empty((n_frames, h, w, 3), np.uint8)
+    targets = np.empty((n_frames, *pre.grid), np.float32)
+    bar = None
+    if progress:
+        bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
+    i, rho = 0, pre.noise_rho
+    while i < n_frames:
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        use_apf = rng.random() < pre.apf_fraction
+        sigma, noise = rng.uniform(*pre.noise_std), np.zeros(3)
+        for _ in range(pre.max_episode_steps):
+            images[i] = obs["image"]
+            targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
+            i += 1
+            if i == n_frames:
+                break
+            noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
+            base = apf.act(obs, info) if use_apf else tracking_action(obs["state"])
+            action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        if bar is not None:
+            bar.update(i - bar.n)
+    env.close()
+    if bar is not None:
+        bar.close()
+    return images, targets
+
+
+def fit_depth_encoder(
+    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
+) -> tuple[DepthEncoder, dict]:
+    """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
+    (the last corridors flown, never trained on) validate it. Returns (encoder, report)."""
+    pre = profile.pretrain
+    th.manual_seed(pre.seed)
+    n_val = max(1, int(round(pre.val_fraction * len(images))))
+    x, y = th.as_tensor(images), th.as_tensor(targets)
+    x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
+    encoder = DepthEncoder(
+        profile.env.image_size,
+        grid=pre.grid,
+        channels=pre.channels,
+        kernels=pre.kernels,
+        strides=pre.strides,
+        embed_dim=pre.embed_dim,
+    )
+    optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
+    generator = th.Generator().manual_seed(pre.seed)
+    epochs = range(pre.epochs)
+    if progress:
+        epochs = tqdm(epochs, desc="fit encoder", unit="epoch")
+    history = []
+    for _ in epochs:
+        encoder.train()
+        order = th.randperm(len(x_tr), generator=generator)
+        losses = []
+        for k in range(0, len(order), pre.batch_size):
+            idx = order[k : k + pre.batch_size]
+            loss = th.nn.functional.mse_loss(encoder(to_nchw(x_tr[idx], False)), y_tr[idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        history.append(
+            {"train_mse": float(np.mean(losses)), "val_mse": _depth_mse(encoder, x_val, y_val)}
+        )
+    val_var = float(((y_val - y_val.mean(0)) ** 2).mean())
+    report = {
+        "n_frames": len(images),
+        "n_val": n_val,
+        "train_mse": history[-1]["train_mse"],
+        "val_mse": history[-1]["val_mse"],
+        "val_r2": 1.0 - history[-1]["val_mse"] / max(val_var, 1e-12),
+        "history": history,
+    }
+    return encoder.eval(), report
+
+
+def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: bool = True) -> dict:
+    """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
+    (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean)."""
+    profile = load_profile(profile)
+    pre = profile.pretrain
+    if pre is None:
+        raise ValueError(f"profile {profile.name!r} has no 'pretrain' section")
+    t0 = time.time()
+    images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
+    t_data = time.time() - t0
+    encoder, report = fit_depth_encoder(images, targets, profile, progress)
+    report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
+    os.replace(tmp, out_path)
+    write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
+    return report
+
+
+def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:
+    encoder.eval()
+    total = 0.0
+    with th.no_grad():
+        for k in range(0, len(x), batch):
+            pred = encoder(to_nchw(x[k : k + batch], False))
+            total += float(((pred - y[k : k + batch]) ** 2).sum())
+    return total / y.numel()
