@@ -5,15 +5,19 @@ shadows). The scene is built from `World.primitives` only: every primitive becom
 textured triangle mesh, merged into one body per material and `CHUNK_M` cell; bodies outside
 the view frustum are hidden before each frame (TinyRenderer itself transforms every triangle).
 
-Why meshes written as OBJ files, and not pybullet's GEOM_BOX or in-memory vertex lists:
+Why in-memory meshes, and how they are handed to pybullet (3.2.7):
 - GEOM_BOX maps a texture once onto each face whatever its size, so a 200 m wall and a 0.4 m
   chair leg would show the same pattern; our meshes carry UVs in metres (`TEXTURE_TILE_M`).
-- `createVisualShape(vertices=...)` leaks a reference to every vertex it is given (pybullet
-  3.2.7: ~5 MB per 400-box world), and a training run builds a new world every episode. A
-  temporary OBJ file (deleted once read) has no Python objects to leak; pybullet's file cache is
-  switched off, or it would keep every world's meshes.
-- `resetSimulation` is the only call that frees visual shapes; it also drops textures, so they
-  are reloaded (from the PNG cache of `mavca.worlds.materials`) at each `load_world`.
+- `createVisualShape(vertices=..., indices=..., normals=..., uvs=...)` keeps two references to
+  every list it reads (the four lists and each row of them) and never drops them: fresh lists
+  would leak ~17 MB per 1600-box world (measured). `_MeshLists` hands it the same list objects
+  every time, refilled in place, so the leak is only a count on objects that live anyway.
+- Values are rounded as the OBJ files of earlier versions stored them (vertices and UVs to
+  1e-5, normals to 1e-4), so that frames stay bit-identical to theirs.
+- `removeBody` does not free a body's visual shape (~0.1 kB per vertex stays in the server) and
+  only `resetSimulation` does, which also drops textures. So each world's bodies are removed,
+  textures are loaded once and reused, and the client is reset (textures reloaded) only when
+  the shapes left behind exceed `MAX_RETIRED_VERTICES`, once every ~20 training corridors.
 
 Camera conventions (SPEC §3): the camera sits at the MAV centre and looks along body x with
 body z up, so it tilts with roll and pitch; `body_fixed=False` keeps only the yaw (a level
@@ -24,8 +28,6 @@ the optical axis (z-depth), `far` where a ray hits nothing.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 
 import numpy as np
 import pybullet
@@ -48,6 +50,8 @@ TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a
 FACET_M = 0.25  # [m]
 MIN_FACETS, MAX_FACETS = 6, 24
 CHUNK_M = 10.0  # primitives are merged into bodies per material and 10 m x 10 m cell (culling)
+MAX_RETIRED_VERTICES = 500_000  # reset the client when removed worlds hold this many (~50 MB)
+MAX_MESH_VERTICES, MAX_MESH_INDICES = 131_072, 524_288  # pybullet's limits per visual shape
 # Lambert light from behind, above and left of a MAV flying +x (unit vector towards the light):
 # tops, faces towards the camera, left- and right-facing sides get distinct shades.
 LIGHT_DIRECTION = tuple(np.array([-0.45, 0.25, 1.0]) / np.linalg.norm([-0.45, 0.25, 1.0]))
@@ -241,19 +245,58 @@ def _orient_outward(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarra
     return out[keep]
 
 
-def write_obj(
-    path: str, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray
-) -> None:
-    """Write a Wavefront OBJ whose vertices share one index for v, vt and vn."""
+def obj_rounded(values: np.ndarray, decimals: int) -> np.ndarray:
+    """values as printf's "%.{decimals}f" (the OBJ text of earlier versions) gives them back.
 
-    def block(line: str, rows: np.ndarray) -> str:
-        return (line * len(rows)) % tuple(np.asarray(rows).ravel())
+    np.round agrees with printf except within rounding error of a halfway case; those few are
+    formatted as text."""
+    values = np.asarray(values, dtype=float)
+    out = np.round(values, decimals)
+    scaled = values * 10.0**decimals
+    tie = np.abs(scaled - np.floor(scaled) - 0.5) < 1e-6
+    if tie.any():
+        out[tie] = [float(f"{x:.{decimals}f}") for x in values[tie]]
+    return out
 
-    with open(path, "w") as f:
-        f.write(block("v %.5f %.5f %.5f\n", verts))
-        f.write(block("vt %.5f %.5f\n", uvs))
-        f.write(block("vn %.4f %.4f %.4f\n", normals))
-        f.write(block("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(tris + 1, 3, axis=1)))
+
+class _MeshLists:
+    """The lists handed to `createVisualShape`, one set per renderer, refilled for every mesh.
+
+    pybullet 3.2.7 never releases its references to them (see the module docstring); reusing
+    the same list objects (rows and outer lists) keeps that from leaking memory.
+    """
+
+    def __init__(self) -> None:
+        self._rows: dict[str, list[list[float]]] = {"v": [], "n": [], "uv": []}
+        self._outer: dict[str, list] = {"v": [], "n": [], "uv": [], "i": []}
+
+    def _fill(self, key: str, values: np.ndarray) -> list:
+        rows = self._rows[key]
+        while len(rows) < len(values):
+            rows.append([0.0] * values.shape[1])
+        for row, new in zip(rows, values.tolist(), strict=False):
+            row[:] = new
+        outer = self._outer[key]
+        outer[:] = rows[: len(values)]
+        return outer
+
+    def fill(
+        self, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray
+    ) -> dict[str, list]:
+        """createVisualShape's keyword arguments for a mesh (values rounded as the OBJ was)."""
+        if len(verts) > MAX_MESH_VERTICES or tris.size > MAX_MESH_INDICES:
+            raise ValueError(
+                f"a mesh of {len(verts)} vertices / {tris.size} indices exceeds pybullet's "
+                f"{MAX_MESH_VERTICES} / {MAX_MESH_INDICES}; use a smaller CHUNK_M"
+            )
+        indices = self._outer["i"]
+        indices[:] = tris.ravel().tolist()
+        return {
+            "vertices": self._fill("v", obj_rounded(verts, 5)),
+            "normals": self._fill("n", obj_rounded(normals, 4)),
+            "uvs": self._fill("uv", obj_rounded(uvs, 5)),
+            "indices": indices,
+        }
 
 
 def _texture_tile(material: str) -> float:
@@ -315,9 +358,11 @@ class Renderer:
         self.body_fixed = bool(body_fixed)
         self.world: World | None = None
         self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        # the OBJ cache would keep every world's meshes (one world per training episode)
-        self._p.setPhysicsEngineParameter(enableFileCaching=0)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
+        self._lists = _MeshLists()
+        self._textures: dict[str, int | None] = {}  # material -> texture id in this client
+        self._retired_vertices = 0  # vertices of removed bodies, still held by the server
+        self._vertices = 0  # vertices of the loaded world
         self._clear_scene()
 
     def _clear_scene(self) -> None:
@@ -327,24 +372,32 @@ class Renderer:
         self._shown = np.zeros(0, dtype=bool)
         self._background = np.array(INDOOR_BACKGROUND_RGB, dtype=np.uint8)
 
+    def _remove_world(self) -> None:
+        """Remove the loaded world's bodies; reset the client once removed shapes pile up."""
+        self._retired_vertices += self._vertices
+        if self._retired_vertices > MAX_RETIRED_VERTICES:
+            self._p.resetSimulation()  # frees every shape, and the textures with them
+            self._textures.clear()
+            self._retired_vertices = 0
+        else:
+            for body in self._bodies:
+                self._p.removeBody(body)
+        self._vertices = 0
+        self._clear_scene()
+        self.world = None
+
     def load_world(self, world: World) -> None:
         """(Re)build the scene from world.primitives. A no-op if this world is already loaded."""
         if world is self.world:
             return
-        self._p.resetSimulation()  # frees the previous world's shapes (and its textures)
-        self._clear_scene()
-        self.world = None
+        self._remove_world()
         chunks: dict[tuple[str, int, int], list[Primitive]] = {}
         for prim in world.primitives:
             ix, iy = (math.floor(c / CHUNK_M) for c in prim.position[:2])
             chunks.setdefault((prim.material, ix, iy), []).append(prim)
-        textures: dict[str, int | None] = {}
         lo, hi = [], []
         for (material, _, _), prims in sorted(chunks.items()):
-            if material not in textures:
-                png = _texture_file(material)
-                textures[material] = None if png is None else self._p.loadTexture(png)
-            texture = textures[material]
+            texture = self._texture(material)
             color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
             mesh = chunk_mesh(prims, _texture_tile(material), facet_width(self.image_size[1]))
             body = self._mesh_body(mesh, color)
@@ -355,22 +408,26 @@ class Renderer:
             hi.append(np.max([b[1] for b in boxes], axis=0))
             self._bodies.append(body)
             self._colors.append(color)
+            self._vertices += len(mesh[0])
         if self._bodies:
             self._lo, self._hi = np.array(lo), np.array(hi)
         self._shown = np.ones(len(self._bodies), dtype=bool)
         self._background = np.array(SKY_RGB if world.outdoor else INDOOR_BACKGROUND_RGB, np.uint8)
         self.world = world
 
+    def _texture(self, material: str) -> int | None:
+        """The texture id of a material in this client, loaded on first use."""
+        if material not in self._textures:
+            png = _texture_file(material)
+            self._textures[material] = None if png is None else self._p.loadTexture(png)
+        return self._textures[material]
+
     def _mesh_body(self, mesh: tuple[np.ndarray, ...], color: list[float]) -> int:
-        """A static body showing a mesh, through a temporary OBJ file (read once, then deleted)."""
-        fd, path = tempfile.mkstemp(prefix="mavca-", suffix=".obj")
-        os.close(fd)
-        try:
-            write_obj(path, *mesh)
-            shape = self._p.createVisualShape(pybullet.GEOM_MESH, fileName=path, rgbaColor=color)
-            return self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
-        finally:
-            os.unlink(path)
+        """A static body showing a mesh, handed to pybullet in memory."""
+        shape = self._p.createVisualShape(
+            pybullet.GEOM_MESH, rgbaColor=color, **self._lists.fill(*mesh)
+        )
+        return self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
 
     def render(
         self, position: np.ndarray, rotation: np.ndarray, depth: bool = False

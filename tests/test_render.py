@@ -1,5 +1,6 @@
 """Renderer: camera geometry against closed forms, depth, back-projection, textures, lifecycle."""
 
+import gc
 import hashlib
 import math
 from pathlib import Path
@@ -7,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavca import paper
+from mavca import paper, render
 from mavca.camera import backproject, camera_frame, camera_intrinsics
 from mavca.render import INDOOR_BACKGROUND_RGB, SKY_RGB, Renderer, primitive_mesh
 from mavca.worlds.primitives import Primitive, World, rpy_to_matrix
@@ -242,29 +243,67 @@ def test_culling_changes_nothing_in_the_image():
     r.close()
 
 
-def test_reloading_worlds_reuses_memory():
-    """pybullet leaks in-memory vertex lists; our OBJ path must not grow with every world."""
+def _random_world(rng: np.random.Generator, n: int = 300) -> World:
+    materials = ("wood", "metal", "brick", "concrete")
+    prims = [
+        Primitive(
+            "box",
+            tuple(rng.uniform(-20, 20, 3)),
+            tuple(rng.uniform(0.2, 1, 3)),
+            tuple(rng.uniform(-1, 1, 3)),
+            materials[i % 4],
+        )
+        for i in range(n)
+    ] + [Primitive("cylinder", tuple(rng.uniform(-20, 20, 3)), (0.3, 1.0), material="metal")]
+    return world_of(*prims)  # fmt: skip
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 1e6
+
+
+def test_reloading_worlds_keeps_memory_bounded(monkeypatch):
+    """pybullet keeps every list createVisualShape reads and every removed body's shape: the
+    renderer reuses its lists and resets the client now and then, so memory does not grow."""
+    monkeypatch.setattr(render, "MAX_RETIRED_VERTICES", 30_000)  # a reset every ~4 worlds
     r = Renderer((36, 64))
-
-    def rss_mb():
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * 4096 / 1e6
-
     rng = np.random.default_rng(1)
+    for _ in range(6):
+        r.load_world(_random_world(rng))
+    gc.collect()
+    before, lists = _rss_mb(), sum(type(o) is list for o in gc.get_objects())
+    for _ in range(30):
+        r.load_world(_random_world(rng))
+    gc.collect()
+    assert sum(type(o) is list for o in gc.get_objects()) - lists < 100  # fresh lists: 7 k/world
+    assert (_rss_mb() - before) / 30 < 0.2  # MB per world (fresh lists: ~4, no reset: ~0.8)
+    r.close()
 
-    def world():
-        prims = [
-            Primitive("box", tuple(rng.uniform(-20, 20, 3)), tuple(rng.uniform(0.2, 1, 3)))
-            for _ in range(300)
-        ]
-        return world_of(*prims)
 
-    for _ in range(3):
-        r.load_world(world())
-    before = rss_mb()
-    for _ in range(15):
-        r.load_world(world())
-    assert (rss_mb() - before) / 15 < 0.5  # MB per world (in-memory vertices: ~4 MB)
+def test_a_world_renders_the_same_after_others(monkeypatch):
+    """Bodies removed, textures reused, the client reset in between: same frames, bit for bit."""
+    monkeypatch.setattr(render, "MAX_RETIRED_VERTICES", 20_000)
+    rng = np.random.default_rng(2)
+    worlds = [_random_world(rng) for _ in range(3)]
+    r = Renderer((36, 64))
+    rot = rpy_to_matrix(0.0, 0.1, 0.3)
+
+    def frames(world):
+        r.load_world(world)
+        return [r.render([-25.0, y, 0.0], rot, depth=True) for y in (-5.0, 0.0, 5.0)]
+
+    first = frames(worlds[0])
+    resets = []
+    for k in range(6):  # removals and at least one reset between the renders of worlds[0]
+        frames(worlds[1 + k % 2])
+        resets.append(r._retired_vertices == 0)
+        again = frames(World(**{**worlds[0].__dict__}))  # equal, but not the loaded object
+        for (rgb0, d0), (rgb1, d1) in zip(first, again, strict=True):
+            np.testing.assert_array_equal(rgb0, rgb1)
+            np.testing.assert_array_equal(d0, d1)
+    assert any(resets) and not all(resets)
+    assert len(r._textures) == 4
     r.close()
 
 
