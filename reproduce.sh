@@ -7,6 +7,8 @@
 # Both first make sure .venv matches environment.lock (created when missing or stale; the
 # lock's hash is recorded inside the venv) and that mavca is installed in it (editable).
 set -euo pipefail
+# a relative --out-root means the caller's directory, not the repository's
+export MAVCA_CALLER_CWD="$PWD"
 cd "$(dirname "$0")"
 
 PYTHON=${PYTHON:-python3}

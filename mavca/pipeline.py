@@ -3,23 +3,30 @@
     python -m mavca.pipeline [--profile smoke|cpu|paper] [--retrain] [--only STAGE]
 
 Each stage is a notebook in notebooks/ executed with the parameters of the profile's `pipeline`
-section (mavca/profiles/<profile>.yaml). A stage is skipped when its stamp matches: the hash of
-the notebook, its parameters, the library's sources and the stamps of the stages it reads. The
-executed notebook (its parameters in its metadata, as papermill records them) is stored under
-notebooks/executed/<profile>/. Outputs go to data/*/<profile>/ and figures/<profile>/.
+section (mavca/profiles/<profile>.yaml). A stage is skipped only when it is current: its stamp
+parses, its key matches (the hash of the notebook, its parameters, the library's sources and the
+stamps of the stages it reads), and every output it declares (`stage_outputs`) exists with the
+hash the stamp recorded. Anything else re-runs it, with a one-line reason. The executed notebook
+(its parameters in its metadata, as papermill records them) is stored under
+notebooks/executed/<profile>/; a failed one is kept beside it as <stage>.failed.ipynb. Outputs
+go to data/*/<profile>/ and figures/<profile>/. Before any stage runs, `preflight` checks that
+the outputs can be written and that the policy the evaluation needs is there.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from mavca.atomic import write_atomic
+from mavca import cli
+from mavca.atomic import atomic_path, write_atomic
 from mavca.profiles import PROFILE_NAMES, check_profile_name, load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,6 +38,38 @@ DEPENDS = {
     "03_tables": ("02_evaluate",),
     "04_figures": ("01_train", "02_evaluate"),
 }
+# What each stage must leave behind, per folder of `paths` (02's results are listed by
+# `evaluation.result_files`: the manifest, its CSVs and every trial's trajectory).
+OUTPUTS = {
+    "00_environments": {
+        "figures": (
+            "train_instance_views.png",
+            "train_instance_map.png",
+            "fig3_scenarios.png",
+            "fig3_maps.png",
+            "fig3_side.png",
+            "catalog.png",
+            "materials.png",
+        )
+    },
+    "01_train": {"models": ("policy.zip", "info.json")},
+    "02_evaluate": {},
+    "03_tables": {
+        "tables": (
+            "table1.csv",
+            "table1.md",
+            "table1.tex",
+            "sr_bootstrap.csv",
+            "mean_sr.csv",
+            "side_by_side.csv",
+        )
+    },
+    "04_figures": {"figures": ("sr_bars.png", "mean_sr.png", "sdod_bars.png", "ace_bars.png")},
+}
+
+
+class StageError(cli.CLIError):
+    """A stage's notebook raised; the message names the error and the kept notebook."""
 
 
 def check_stage(stage: str) -> str:
@@ -106,49 +145,119 @@ def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path
     return h.hexdigest()
 
 
+def stage_outputs(stage: str, where: dict[str, Path]) -> list[Path]:
+    """The files a finished stage must have left (its executed notebook included)."""
+    files = [where["executed"] / f"{stage}.ipynb"]
+    for folder, names in OUTPUTS[stage].items():
+        files += [where[folder] / name for name in names]
+    if stage == "02_evaluate":
+        from mavca import evaluation
+
+        with contextlib.suppress(ValueError):  # an unreadable manifest: its stage is stale
+            files += evaluation.result_files(where["results"])
+        files.append(where["results"] / "manifest.json")
+    return list(dict.fromkeys(files))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _key_of(base: Path, path: Path) -> str:
+    return path.relative_to(base).as_posix() if path.is_relative_to(base) else str(path)
+
+
+def stale_reason(stage: str, key: str, where: dict[str, Path], base: Path) -> str | None:
+    """None when the stage is current, else why it must run (one line)."""
+    stamp = where["stamps"] / f"{stage}.json"
+    if not stamp.exists():
+        return "not run yet"
+    try:
+        record = json.loads(stamp.read_text())
+        recorded_key, recorded = str(record["key"]), dict(record["outputs"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+        return f"stamp {_rel(stamp)} is unreadable ({type(err).__name__}), so the stage is stale"
+    if recorded_key != key:
+        return "its notebook, parameters, library or inputs changed"
+    for path in stage_outputs(stage, where):
+        name = _key_of(base, path)
+        if not path.exists():
+            return f"output {_rel(path)} is missing"
+        if name not in recorded:
+            return f"output {_rel(path)} was not recorded by its last run"
+    for name, digest in recorded.items():
+        path = base / name
+        if not path.exists():
+            return f"output {_rel(path)} is missing"
+        if _sha256(path) != digest:
+            return f"output {_rel(path)} changed since the stage ran"
+    return None
+
+
+def preflight(profile: str, stages: list[str], retrain: bool, out_root: str | Path) -> None:
+    """Fail before any trial is flown: the outputs must be writable, the policy present."""
+    where = paths(profile, out_root)
+    for folder in where.values():
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=folder):
+                pass
+        except OSError as err:
+            raise cli.CLIError(
+                f"cannot write the outputs under --out-root {Path(out_root)}: "
+                f"{err.strerror or err} ({err.filename or folder})"
+            ) from err
+    trains = stage_parameters(profile, "01_train", retrain, out_root)["retrain"]
+    if "02_evaluate" in stages and not (trains and "01_train" in stages):
+        from mavca import models
+
+        params = stage_parameters(profile, "02_evaluate", retrain, out_root)
+        policy = models.policy_path(where["models"])
+        if "sac" in params.get("methods", ()) and not policy.exists():
+            raise cli.CLIError(
+                f"no policy at {_rel(policy)}: stage 02_evaluate needs one for method 'sac' "
+                "(run stage 01_train, or --retrain)"
+            )
+
+
 def run(
     profile: str = "cpu",
     retrain: bool = False,
     only: str | None = None,
     out_root: str | Path = ROOT,
 ) -> list[str]:
-    """Run the stages of a profile in order, skipping those whose stamp is current.
+    """Run the stages of a profile in order, skipping those that are current.
 
-    Returns the stages that ran (not skipped).
+    Returns the stages that ran (not skipped). A stage whose notebook raises stops the run
+    with a `StageError`.
     """
-    import papermill as pm
-
     check_profile_name(profile)
     stages = [check_stage(only)] if only else list(STAGES)
-    where = paths(profile, out_root)
+    base = Path(out_root).resolve()
+    where = paths(profile, base)
+    preflight(profile, stages, retrain, base)
     ran = []
     sources = _sources_hash()
     t_start = time.time()
     for stage in stages:
-        params = stage_parameters(profile, stage, retrain, out_root)
+        params = stage_parameters(profile, stage, retrain, base)
         key = stage_key(profile, stage, params, sources, where["stamps"])
-        stamp = where["stamps"] / f"{stage}.json"
-        executed = where["executed"] / f"{stage}.ipynb"
-        if stamp.exists() and executed.exists() and json.loads(stamp.read_text())["key"] == key:
+        reason = stale_reason(stage, key, where, base)
+        if reason is None:
             print(f"[{stage}] up to date, skipped")
             continue
-        print(f"[{stage}] running with profile {profile!r}", flush=True)
+        print(f"[{stage}] running with profile {profile!r} ({reason})", flush=True)
         t0 = time.time()
-        executed.parent.mkdir(parents=True, exist_ok=True)
-        tmp = executed.with_suffix(".running.ipynb")
-        pm.execute_notebook(
-            str(ROOT / "notebooks" / f"{stage}.ipynb"),
-            str(tmp),
-            parameters=params,
-            cwd=str(ROOT),
-            progress_bar=True,
-            kernel_name="python3",
-        )
-        os.replace(tmp, executed)
+        _execute(stage, params, where["executed"] / f"{stage}.ipynb")
         elapsed = time.time() - t0
-        write_atomic(stamp, json.dumps({"key": key, "seconds": round(elapsed, 1)}, indent=1))
+        outputs = {_key_of(base, p): _sha256(p) for p in stage_outputs(stage, where) if p.exists()}
+        stamp = {"key": key, "seconds": round(elapsed, 1), "outputs": outputs}
+        write_atomic(where["stamps"] / f"{stage}.json", json.dumps(stamp, indent=1))
+        missing = [_rel(p) for p in stage_outputs(stage, where) if not p.exists()]
+        if missing:
+            raise StageError(f"stage {stage} ran but did not write {', '.join(missing)}")
         ran.append(stage)
-        print(f"[{stage}] done in {elapsed:.0f} s -> {_rel(executed)}", flush=True)
+        print(f"[{stage}] done in {elapsed:.0f} s -> {_rel(where['executed'] / stage)}.ipynb")
     print(f"\nfinished in {time.time() - t_start:.0f} s")
     print(f"  tables:    {_rel(where['tables'])}/")
     print(f"  figures:   {_rel(where['figures'])}/")
@@ -156,14 +265,49 @@ def run(
     return ran
 
 
+def _execute(stage: str, params: dict, executed: Path) -> None:
+    """Run one notebook through papermill into `executed` (atomically); keep a failed one."""
+    import papermill as pm
+
+    with atomic_path(executed) as tmp:
+        try:
+            pm.execute_notebook(
+                str(ROOT / "notebooks" / f"{stage}.ipynb"),
+                str(tmp),
+                parameters=params,
+                cwd=str(ROOT),
+                progress_bar=True,
+                kernel_name="python3",
+            )
+        except pm.PapermillExecutionError as err:
+            failed = executed.with_suffix(".failed.ipynb")
+            os.replace(tmp, failed)
+            raise StageError(
+                f"stage {stage} failed: {err.ename}: {err.evalue} (the notebook: {_rel(failed)})"
+            ) from err
+
+
+def resolve_out_root(out_root: str | Path) -> Path:
+    """--out-root against the caller's directory: reproduce.sh changes into the repository
+    first and passes the caller's directory as $MAVCA_CALLER_CWD."""
+    return (Path(os.environ.get("MAVCA_CALLER_CWD") or os.getcwd()) / out_root).resolve()
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Reproduce the study: notebooks 00-04.")
+    parser = argparse.ArgumentParser(
+        prog="mavca.pipeline", description="Reproduce the study: notebooks 00-04."
+    )
     parser.add_argument("--profile", default="cpu", help=f"one of {', '.join(PROFILE_NAMES)}")
     parser.add_argument(
         "--retrain", action="store_true", help="train instead of using the shipped policy"
     )
     parser.add_argument("--only", default=None, help=f"run one stage: {', '.join(STAGES)}")
-    parser.add_argument("--out-root", default=str(ROOT), help="where data/, figures/ are written")
+    parser.add_argument(
+        "--out-root",
+        default=str(ROOT),
+        help="where data/, figures/ are written (relative: to the current directory)",
+    )
+    cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     try:
         check_profile_name(args.profile)
@@ -171,8 +315,8 @@ def main(argv: list[str] | None = None) -> None:
             check_stage(args.only)
     except ValueError as err:
         parser.error(str(err))
-    run(args.profile, args.retrain, args.only, args.out_root)
+    run(args.profile, args.retrain, args.only, resolve_out_root(args.out_root))
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(cli.run(main, sys.argv[1:], "mavca.pipeline"))

@@ -262,3 +262,114 @@ def test_reset_after_close_flies_the_same_world():
     again, _ = env.reset(seed=1)
     env.close()
     assert (again["image"] == first["image"]).all()  # the world is drawn, not an empty scene
+
+
+# --- 7. the pipeline trusts its outputs, not only its stamps --------------------------------
+@pytest.fixture
+def fake_stages(monkeypatch):
+    """The pipeline with each notebook replaced by writing the files the stage declares."""
+    from mavca import pipeline
+
+    calls = []
+
+    def execute(stage, params, executed):
+        calls.append(stage)
+        where = pipeline.paths(params["profile"], executed.parents[3])
+        if stage == "02_evaluate":
+            where["results"].mkdir(parents=True, exist_ok=True)
+            (where["results"] / evaluation.MANIFEST).write_text('{"cells": []}')
+        for path in pipeline.stage_outputs(stage, where):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if not path.exists():
+                path.write_text(f"{stage} output")
+
+    monkeypatch.setattr(pipeline, "_execute", execute)
+    return calls
+
+
+def test_a_corrupt_stamp_is_stale_with_a_one_line_notice(tmp_path, fake_stages, capsys):
+    from mavca import pipeline
+
+    pipeline.run("smoke", out_root=tmp_path)
+    stamp = pipeline.paths("smoke", tmp_path)["stamps"] / "03_tables.json"
+    stamp.write_text('{"key": "abc", "outp')
+    fake_stages.clear()
+    assert pipeline.run("smoke", out_root=tmp_path) == ["03_tables"]
+    notice = [line for line in capsys.readouterr().out.splitlines() if "unreadable" in line]
+    assert notice == [
+        f"[03_tables] running with profile 'smoke' (stamp {stamp} is unreadable "
+        "(JSONDecodeError), so the stage is stale)"
+    ]
+
+
+def test_deleted_or_changed_outputs_make_their_stage_run_again(tmp_path, fake_stages):
+    from mavca import pipeline
+
+    where = pipeline.paths("smoke", tmp_path)
+    assert pipeline.run("smoke", out_root=tmp_path) == list(pipeline.STAGES)
+    assert pipeline.run("smoke", out_root=tmp_path) == []
+    shutil.rmtree(where["results"])
+    shutil.rmtree(where["tables"])
+    # 04 reads 02's outputs, which came back byte for byte: it stays current
+    assert pipeline.run("smoke", out_root=tmp_path) == ["02_evaluate", "03_tables"]
+    (where["figures"] / "fig3_maps.png").write_text("edited")
+    assert pipeline.run("smoke", out_root=tmp_path) == ["00_environments"]
+
+
+def test_evaluating_without_a_policy_fails_before_any_trial(tmp_path, fake_stages):
+    from mavca import cli, pipeline
+
+    with pytest.raises(cli.CLIError, match=r"no policy at .*policy\.zip: stage 02_evaluate"):
+        pipeline.run("cpu", only="02", out_root=tmp_path)
+    assert fake_stages == []
+
+
+def _cli(*args, cwd=None, env=None):
+    return subprocess.run(
+        [sys.executable, "-m", "mavca.pipeline", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=dict(os.environ, **(env or {})),
+    )
+
+
+def test_an_unwritable_out_root_is_one_line_and_nothing_runs(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    out = _cli("--profile", "smoke", "--out-root", str(blocker / "out"))
+    assert out.returncode == 1 and out.stdout == ""
+    assert out.stderr.count("\n") == 1 and "cannot write the outputs under" in out.stderr
+    assert str(blocker) in out.stderr and "Traceback" not in out.stderr
+    debug = _cli("--profile", "smoke", "--out-root", str(blocker / "out"), "--debug")
+    assert debug.returncode == 1 and "Traceback" in debug.stderr
+
+
+def test_a_relative_out_root_is_the_callers(tmp_path, monkeypatch):
+    from mavca import pipeline
+
+    monkeypatch.setenv("MAVCA_CALLER_CWD", str(tmp_path))
+    assert pipeline.resolve_out_root("scratch") == tmp_path / "scratch"
+    assert pipeline.resolve_out_root("/abs/olute") == Path("/abs/olute")
+    assert 'MAVCA_CALLER_CWD="$PWD"' in (pipeline.ROOT / "reproduce.sh").read_text()
+
+
+def test_a_failing_notebook_is_one_line_naming_the_kept_notebook(tmp_path, monkeypatch):
+    import papermill as pm
+
+    from mavca import pipeline
+
+    def fail(source, output, **kwargs):
+        Path(output).write_text("{}")
+        raise pm.PapermillExecutionError(3, 3, "1/0", "ZeroDivisionError", "division by zero", [])
+
+    monkeypatch.setattr(pm, "execute_notebook", fail)
+    executed = tmp_path / "03_tables.ipynb"
+    with pytest.raises(pipeline.StageError) as err:
+        pipeline._execute("03_tables", {}, executed)
+    failed = tmp_path / "03_tables.failed.ipynb"
+    assert str(err.value) == (
+        f"stage 03_tables failed: ZeroDivisionError: division by zero (the notebook: {failed})"
+    )
+    assert failed.exists() and not executed.exists()
+    assert [p.name for p in tmp_path.iterdir()] == [failed.name]
