@@ -1,10 +1,16 @@
-"""Env steps/s on one core, and the share of each step spent rendering.
+"""Env steps/s and resets on one core: the share of each step spent rendering, and what a
+reset with a new training corridor costs.
 
-    .venv/bin/python benchmarks/env_speed.py [--steps 300] [--scenario TL1]
+    .venv/bin/python benchmarks/env_speed.py [--steps 300] [--scenario TL1] [--resets 30]
 
-For each image size, with and without depth, it runs a noisy episode segment with a smooth
-random policy and times (a) whole env steps and (b) the renderer's share of them, then (c) the
-same renders alone, replayed at the recorded poses.
+Steps: for each image size, with and without depth, it runs a noisy episode segment with a
+smooth random policy and times (a) whole env steps and (b) the renderer's share of them, then
+(c) the same renders alone, replayed at the recorded poses.
+
+Resets: `env.reset()` of a `scenario="train"` env at 36x64, each drawing a new corridor, timed
+whole (median and 90th percentile, wall and CPU time of this process) and split into the
+corridor's generation (`make_world`), loading it into the renderer, building the collider, and
+the rest (first observation).
 """
 
 from __future__ import annotations
@@ -12,11 +18,13 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections import defaultdict
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from mavca import collide, envs, render  # noqa: E402
 from mavca.envs import TeleopEnv  # noqa: E402
 
 
@@ -64,11 +72,64 @@ def bench(scenario: str, image_size: tuple[int, int], with_depth: bool, steps: i
     }
 
 
+def _timed(owner: object, name: str, totals: dict[str, float], key: str) -> None:
+    """Wrap owner.name so that its wall time adds up in totals[key]."""
+    original = getattr(owner, name)
+
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            totals[key] += time.perf_counter() - t0
+
+    setattr(owner, name, wrapper)
+
+
+def bench_resets(n: int, image_size: tuple[int, int] = (36, 64)) -> dict:
+    """Median cost of env.reset() with a new training corridor, and its parts [ms]."""
+    totals: dict[str, float] = defaultdict(float)
+    _timed(envs, "make_world", totals, "generate")
+    _timed(render.Renderer, "load_world", totals, "load")
+    _timed(collide, "Collider", totals, "collider")
+    env = TeleopEnv(scenario="train", image_size=image_size)
+    env.reset(seed=0)  # client start-up and first textures
+    walls, cpus, parts = [], [], defaultdict(list)
+    for _ in range(n):
+        totals.clear()
+        t0, c0 = time.perf_counter(), time.process_time()
+        env.reset()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        for key in ("generate", "load", "collider"):
+            parts[key].append(totals[key])
+        parts["rest"].append(walls[-1] - sum(totals.values()))
+    env.close()
+    ms = {k: 1e3 * float(np.median(v)) for k, v in parts.items()}
+    return {
+        "reset_ms": 1e3 * float(np.median(walls)),
+        "reset_p90_ms": 1e3 * float(np.percentile(walls, 90)),
+        "reset_cpu_ms": 1e3 * float(np.median(cpus)),
+        **{f"{k}_ms": v for k, v in ms.items()},
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--scenario", default="TL1")
+    parser.add_argument("--resets", type=int, default=30, help="timed resets (0: none)")
     args = parser.parse_args()
+    if args.resets:
+        r = bench_resets(args.resets)
+        print(
+            f"reset, new training corridor, 64x36, {args.resets} resets (medians, ms): "
+            f"{r['reset_ms']:.1f} wall (p90 {r['reset_p90_ms']:.1f}), {r['reset_cpu_ms']:.1f} CPU"
+            f" = generate {r['generate_ms']:.1f} + load {r['load_ms']:.1f}"
+            f" + collider {r['collider_ms']:.1f} + rest {r['rest_ms']:.1f}"
+        )
+    if not args.steps:
+        return
     print(f"scenario {args.scenario}, {args.steps} steps each, one process")
     print(
         f"{'size':>8} {'depth':>6} {'steps/s':>8} {'step ms':>8} {'render ms':>9} "

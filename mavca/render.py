@@ -27,6 +27,7 @@ the optical axis (z-depth), `far` where a ray hits nothing.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -131,9 +132,10 @@ _BOX = _unit_box()
 
 
 def _boxes_mesh(
-    half: np.ndarray, rot: np.ndarray, centre: np.ndarray, tile: float
+    half: np.ndarray, rot: np.ndarray, centre: np.ndarray, tile: float | np.ndarray
 ) -> tuple[np.ndarray, ...]:
-    """Inertial meshes of B boxes at once: half extents (B, 3), rotations (B, 3, 3), centres."""
+    """Inertial meshes of B boxes at once: half extents (B, 3), rotations (B, 3, 3), centres,
+    texture tile (a float, or (B, 1) for one per box)."""
     signs, normals, axes, fracs, tris = _BOX
     b = len(half)
     verts = np.einsum("bij,bvj->bvi", rot, signs[None] * half[:, None, :]) + centre[:, None, :]
@@ -231,6 +233,79 @@ def chunk_mesh(
         centre = np.array([q.position for q in boxes], dtype=float)
         parts.append(_boxes_mesh(half, rot, centre, tile))
     return _concat(parts)
+
+
+def _rotations(rpy: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) of many primitives at once, (N, 3) -> (N, 3, 3)."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy).T, np.sin(rpy).T
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+            np.stack([-sp, cp * sr, cp * cr], axis=-1),
+        ],
+        axis=1,
+    )
+
+
+@functools.lru_cache(maxsize=4096)
+def _round_mesh(
+    kind: str, size: tuple[float, ...], tile: float, facet_m: float
+) -> tuple[np.ndarray, ...]:
+    """A cylinder or sphere mesh in its own frame, outward-wound (shapes repeat across worlds)."""
+    if kind == "cylinder":
+        v, n, uv, t = _cylinder_mesh(size[0], size[1], tile, facet_m)
+    else:
+        v, n, uv, t = _sphere_mesh(size[0], tile, facet_m)
+    return v, n, uv, _orient_outward(v, n, t)
+
+
+def world_chunks(
+    prims: tuple[Primitive, ...], facet_m: float, chunk_m: float = CHUNK_M
+) -> list[tuple[str, tuple[np.ndarray, ...], np.ndarray, np.ndarray]]:
+    """The meshes of a world, one per (material, chunk_m cell), in sorted (material, cell) order:
+    [(material, (verts, normals, uvs, tris), aabb lo, aabb hi)], each the same mesh as
+    `chunk_mesh` of the cell's primitives (round shapes first, then boxes), built for all
+    primitives at once."""
+    if not prims:
+        return []
+    kinds = [q.kind for q in prims]
+    pos = np.array([q.position for q in prims], dtype=float)
+    rot = _rotations(np.array([q.rpy for q in prims], dtype=float))
+    tiles = {m: _texture_tile(m) for m in {q.material for q in prims}}
+    half = np.array([(q.size * 3)[:3] if q.kind == "sphere" else
+                     (q.size[0], q.size[0], q.size[1]) if q.kind == "cylinder" else q.size
+                     for q in prims], dtype=float)  # fmt: skip
+    ext = np.einsum("nij,nj->ni", np.abs(rot), half)
+    ext[[k == "sphere" for k in kinds]] = half[[k == "sphere" for k in kinds]]
+    lo, hi = pos - ext, pos + ext
+    is_box = np.array([k == "box" for k in kinds])
+    boxes = np.flatnonzero(is_box)
+    box_at = np.full(len(prims), -1)
+    box_at[boxes] = np.arange(len(boxes))
+    if len(boxes):
+        box_tile = np.array([tiles[prims[i].material] for i in boxes])[:, None]
+        bv, bn, buv, _ = _boxes_mesh(half[boxes], rot[boxes], pos[boxes], box_tile)
+        bv, bn, buv = bv.reshape(-1, 24, 3), bn.reshape(-1, 24, 3), buv.reshape(-1, 24, 2)
+    cells = np.floor(pos[:, :2] / chunk_m).astype(int)
+    chunks: dict[tuple[str, int, int], list[int]] = {}
+    for i, q in enumerate(prims):
+        chunks.setdefault((q.material, int(cells[i, 0]), int(cells[i, 1])), []).append(i)
+    out = []
+    for (material, _, _), members in sorted(chunks.items()):
+        parts = []
+        for i in members:
+            if not is_box[i]:
+                q = prims[i]
+                v, n, uv, t = _round_mesh(q.kind, q.size, tiles[material], facet_m)
+                parts.append((v @ rot[i].T + pos[i], n @ rot[i].T, uv, t))
+        in_chunk = box_at[[i for i in members if is_box[i]]]
+        if len(in_chunk):
+            faces = _BOX[4][None] + 24 * np.arange(len(in_chunk))[:, None, None]
+            parts.append((bv[in_chunk].reshape(-1, 3), bn[in_chunk].reshape(-1, 3),
+                          buv[in_chunk].reshape(-1, 2), faces.reshape(-1, 3)))  # fmt: skip
+        out.append((material, _concat(parts), lo[members].min(axis=0), hi[members].max(axis=0)))
+    return out
 
 
 def _orient_outward(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -391,21 +466,17 @@ class Renderer:
         if world is self.world:
             return
         self._remove_world()
-        chunks: dict[tuple[str, int, int], list[Primitive]] = {}
-        for prim in world.primitives:
-            ix, iy = (math.floor(c / CHUNK_M) for c in prim.position[:2])
-            chunks.setdefault((prim.material, ix, iy), []).append(prim)
         lo, hi = [], []
-        for (material, _, _), prims in sorted(chunks.items()):
+        for material, mesh, box_lo, box_hi in world_chunks(
+            world.primitives, facet_width(self.image_size[1])
+        ):
             texture = self._texture(material)
             color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
-            mesh = chunk_mesh(prims, _texture_tile(material), facet_width(self.image_size[1]))
             body = self._mesh_body(mesh, color)
             if texture is not None:
                 self._p.changeVisualShape(body, -1, textureUniqueId=texture)
-            boxes = [q.aabb() for q in prims]
-            lo.append(np.min([b[0] for b in boxes], axis=0))
-            hi.append(np.max([b[1] for b in boxes], axis=0))
+            lo.append(box_lo)
+            hi.append(box_hi)
             self._bodies.append(body)
             self._colors.append(color)
             self._vertices += len(mesh[0])

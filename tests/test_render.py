@@ -393,6 +393,38 @@ def test_frames_are_bit_identical_to_the_committed_reference():
     assert not differ, f"frames differ from the reference: {differ}"
 
 
+def test_world_chunks_are_the_chunk_meshes_of_their_cells():
+    """The world-at-once mesh builder gives each cell's chunk_mesh (as rounded for pybullet)."""
+    data = dict(np.load(REFERENCE))
+    world = _world_from("TL1", data)
+    for facet_m in (render.facet_width(64), render.facet_width(256)):
+        chunks = render.world_chunks(world.primitives, facet_m)
+        cells: dict[tuple, list[Primitive]] = {}
+        for q in world.primitives:
+            cells.setdefault((q.material, *np.floor(np.array(q.position[:2]) / 10.0)), []).append(q)
+        assert [c[0] for c in chunks] == [k[0] for k in sorted(cells)]
+        for (material, mesh, lo, hi), key in zip(chunks, sorted(cells), strict=True):
+            prims = cells[key]
+            expected = render.chunk_mesh(prims, render._texture_tile(material), facet_m)
+            for got, want, decimals in zip(mesh[:3], expected[:3], (5, 4, 5), strict=True):
+                np.testing.assert_array_equal(
+                    render.obj_rounded(got, decimals), render.obj_rounded(want, decimals)
+                )
+            np.testing.assert_array_equal(mesh[3], expected[3])
+            boxes = [q.aabb() for q in prims]
+            np.testing.assert_allclose(lo, np.min([b[0] for b in boxes], axis=0), atol=1e-12)
+            np.testing.assert_allclose(hi, np.max([b[1] for b in boxes], axis=0), atol=1e-12)
+
+
+def test_obj_rounding_matches_printf():
+    rng = np.random.default_rng(3)
+    values = np.concatenate([rng.uniform(-300, 300, 2000), np.arange(-50, 50) / 1e5 + 5e-6,
+                             [0.0, -1e-9, 1.234565, 2.5e-6, -2.5e-6]])  # fmt: skip
+    for decimals in (4, 5):
+        expected = [float(f"{x:.{decimals}f}") for x in values]
+        np.testing.assert_array_equal(render.obj_rounded(values, decimals), expected)
+
+
 def _make_reference() -> None:
     from mavca.atomic import savez_atomic
     from mavca.worlds import make_world
