@@ -299,7 +299,7 @@ class VideoWriter:
                 fps=self.fps,
                 codec="libx264",
                 pixelformat="yuv420p",
-                quality=4,  # crf 30: ~12 kB a frame at 768x432, text still sharp
+                quality=3.5,  # crf 33: ~6 kB a frame at 768x432, text still sharp
                 macro_block_size=16,
                 ffmpeg_log_level="error",
             )
@@ -471,6 +471,57 @@ def record_trial(
         "frames": writer.n_frames,
         "frame_size": writer.frame_size,
     }
+
+
+def video_path(out_dir: str | Path, method: str, scenario: str, v_d: float, seed: int) -> Path:
+    """Where `record_trials` writes the video of one trial."""
+    return Path(out_dir) / f"trial_{method}_{scenario}_v{v_d:g}_seed{seed}.mp4"
+
+
+def record_trials(
+    trials,
+    scenarios: list[str],
+    v_d: float,
+    seeds: list[int],
+    out_dir: str | Path,
+    policy: Any = None,
+    apf_image_size: tuple[int, int] = paper.IMAGE_SIZE,
+) -> Any:
+    """Videos of evaluated trials (rows of `trials`, the results table) in `scenarios` at `v_d`
+    for `seeds`, one MP4 each (`video_path`); returns one row per video, with the re-flown
+    trial's steps and success beside the recorded ones (they agree when the world, the policy
+    and the image size are those of the evaluation)."""
+    import pandas as pd
+
+    rows = []
+    for scenario in scenarios:
+        for method in sorted(set(trials.method) & set(evaluation.METHODS)):
+            for seed in seeds:
+                done = trials[
+                    (trials.method == method)
+                    & (trials.scenario == scenario)
+                    & (trials.v_d == v_d)
+                    & (trials.seed == seed)
+                ]
+                if done.empty:
+                    continue
+                out = video_path(out_dir, method, scenario, v_d, seed)
+                size = tuple(apf_image_size) if method == "apf" else None
+                s = record_trial(method, scenario, v_d, seed, out, policy=policy, image_size=size)
+                rows.append(
+                    dict(
+                        method=method,
+                        scenario=scenario,
+                        seed=seed,
+                        video=str(out),
+                        frames=s["frames"],
+                        steps=s["steps"],
+                        success=s["success"],
+                        steps_evaluated=int(done.steps.iloc[0]),
+                        success_evaluated=int(done.success.iloc[0]),
+                    )
+                )
+    return pd.DataFrame(rows)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
