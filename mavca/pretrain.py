@@ -11,7 +11,6 @@ trains only the MLP heads on its embedding. The profile's `pretrain` section hol
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import torch as th
 from tqdm.auto import tqdm
 
 from mavca import paper
-from mavca.atomic import write_atomic
+from mavca.atomic import atomic_path, write_atomic
 from mavca.baseline import APFCATF
 from mavca.policy import DepthEncoder, save_depth_encoder, to_nchw
 from mavca.profiles import Profile, ProfileSource, load_profile
@@ -157,10 +156,8 @@ def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: boo
     encoder, report = fit_depth_encoder(images, targets, profile, progress)
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
-    os.replace(tmp, out_path)
+    with atomic_path(out_path) as tmp:
+        save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
 

@@ -26,9 +26,9 @@ import argparse
 import csv
 import io
 import json
-import os
 import sys
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,8 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
-from mavca.atomic import write_atomic
+from mavca import cli
+from mavca.atomic import atomic_path, write_atomic
 from mavca.memory import check_replay_buffer_fits, replay_buffer_bytes
 from mavca.policy import (
     EXTRACTORS,
@@ -281,9 +282,8 @@ def save_checkpoint(model: SAC, ckpt_dir: Path) -> Path:
     step = model.num_timesteps
     model_path, buffer_path = ckpt_dir / f"model_{step}.zip", ckpt_dir / f"buffer_{step}.pkl"
     _save_atomic(model, model_path)
-    tmp = buffer_path.with_suffix(".pkl.tmp")
-    model.save_replay_buffer(tmp)
-    os.replace(tmp, buffer_path)
+    with atomic_path(buffer_path) as tmp:  # tmp ends in .pkl: SB3 appends nothing
+        model.save_replay_buffer(tmp)
     write_atomic(
         ckpt_dir / "latest.json",
         json.dumps({"step": step, "model": model_path.name, "buffer": buffer_path.name}),
@@ -295,9 +295,73 @@ def save_checkpoint(model: SAC, ckpt_dir: Path) -> Path:
 
 
 def latest_checkpoint(ckpt_dir: Path) -> dict | None:
-    """The content of latest.json (step, model, buffer) or None."""
+    """The content of latest.json (step, model, buffer) or None; ValueError naming the file
+    when it, or a file it points to, is missing or damaged."""
     latest = ckpt_dir / "latest.json"
-    return json.loads(latest.read_text()) if latest.is_file() else None
+    if not latest.is_file():
+        return None
+    try:
+        record = json.loads(latest.read_text())
+        files = {k: ckpt_dir / str(record[k]) for k in ("model", "buffer")}
+    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{latest}: not a readable checkpoint record ({err})") from None
+    for kind, path in files.items():
+        if not path.is_file():
+            raise ValueError(f"{latest} names {kind} {path}, which does not exist")
+    if not zipfile.is_zipfile(files["model"]):
+        raise ValueError(f"checkpoint {files['model']} is damaged (not a zip file)")
+    with files["buffer"].open("rb") as f:
+        if f.read(1) != b"\x80":  # every pickle from protocol 2 on starts so
+            raise ValueError(f"checkpoint {files['buffer']} is damaged (not a pickle)")
+    return record
+
+
+def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, device: str) -> SAC:
+    """The model and replay buffer latest.json names; ValueError naming the file that fails."""
+    path = ckpt_dir / latest["model"]
+    try:
+        model = SAC.load(path, env=venv, device=device)
+        path = ckpt_dir / latest["buffer"]
+        model.load_replay_buffer(path)
+    except Exception as err:  # SB3 raises whatever the damaged bytes trigger
+        reason = f"{type(err).__name__}: {err}"
+        raise ValueError(f"checkpoint {path} cannot be loaded ({reason})") from err
+    return model
+
+
+# Keys a resumed run may change: how far to train, and the notebook parameters.
+RESUMABLE_KEYS = ("total_steps", "pipeline")
+
+
+def check_same_profile(saved: Path, profile: Profile) -> None:
+    """ValueError naming every hyperparameter where `profile` differs from the run's own."""
+    try:
+        old = yaml.safe_load(saved.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ValueError(f"{saved}: cannot read the run's profile ({err})") from None
+    new = profile.to_dict()
+    differ = [k for k in _diff_keys(old, new) if k.split(".")[0] not in RESUMABLE_KEYS]
+    if differ:
+        raise ValueError(
+            f"--resume: the profile differs from the run's ({saved}) in {', '.join(differ)}; "
+            "resume with the run's profile, or train into another --out"
+        )
+
+
+def _diff_keys(old: Any, new: Any, prefix: str = "") -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = sorted(set(old) | set(new), key=str)
+        return [d for k in keys for d in _diff_keys(old.get(k), new.get(k), f"{prefix}{k}.")]
+    if isinstance(old, list | tuple) and isinstance(new, list | tuple):
+        old, new = list(old), list(new)
+    return [] if old == new else [prefix.rstrip(".")]
+
+
+def check_seed(seed: Any) -> int:
+    """A seed is an integer >= 0 (numpy and torch refuse negative ones later, less clearly)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
 
 
 class TqdmProgress(BaseCallback):
@@ -339,7 +403,8 @@ def train(
     """
     profile = load_profile(profile)
     if seed is not None:
-        profile = with_changes(profile, seed=int(seed))
+        profile = with_changes(profile, seed=check_seed(seed))
+    check_seed(profile.seed)
     if total_steps is not None:
         profile = with_changes(profile, total_steps=int(total_steps))
     out_dir = Path(out_dir)
@@ -349,6 +414,8 @@ def train(
         raise ValueError(
             f"{out_dir} already holds a training run; pass resume=True or use another out_dir"
         )
+    if latest is not None and (out_dir / "profile.yaml").is_file():
+        check_same_profile(out_dir / "profile.yaml", profile)
     t_start = time.time()
     out_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile.to_dict(), sort_keys=False))
@@ -376,8 +443,7 @@ def train(
         encoder = load_depth_encoder(encoder_path)
         venv = EncodeObservations(venv, encoder)
     if latest is not None:
-        model = SAC.load(ckpt_dir / latest["model"], env=venv, device=profile.device)
-        model.load_replay_buffer(ckpt_dir / latest["buffer"])
+        model = _load_checkpoint(ckpt_dir, latest, venv, profile.device)
     else:
         model = _new_model(profile, venv)
     first_step = model.num_timesteps
@@ -462,10 +528,8 @@ def _new_model(profile: Profile, venv: VecEnv) -> SAC:
 
 
 def _save_atomic(model: SAC, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    buffer = io.BytesIO()
-    model.save(buffer)
-    write_atomic(path, buffer.getvalue())
+    with atomic_path(path) as tmp:  # tmp ends in .zip: SB3 appends nothing
+        model.save(tmp)
 
 
 EVAL_COLUMNS = ("step", "time", "success_rate", "collision_rate", "mean_steps", "mean_return")
@@ -491,7 +555,9 @@ def _write_eval_csv(path: Path, rows: list[dict]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Train the SAC controller from a profile.")
+    parser = argparse.ArgumentParser(
+        prog="mavca.train", description="Train the SAC controller from a profile."
+    )
     parser.add_argument(
         "--profile", default="cpu", help=f"one of {', '.join(PROFILE_NAMES)} or a .yaml path"
     )
@@ -501,11 +567,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--resume", action="store_true", help="continue from the latest checkpoint in --out"
     )
-    parser.add_argument("--seed", type=int, default=None, help="override the profile's seed")
     parser.add_argument(
-        "--total-steps", type=int, default=None, help="override the profile's total_steps"
+        "--seed", type=_at_least(0), default=None, help="override the profile's seed (>= 0)"
+    )
+    parser.add_argument(
+        "--total-steps",
+        type=_at_least(1),
+        default=None,
+        help="override the profile's total_steps (>= 1)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     try:
         load_profile(args.profile)
@@ -517,5 +589,20 @@ def main(argv: list[str] | None = None) -> None:
     print(f"policy saved to {path}")
 
 
+def _at_least(low: int):
+    """An argparse type: an integer >= low."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
+        return value
+
+    return parse
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(cli.run(main, sys.argv[1:], "mavca.train"))
