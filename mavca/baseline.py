@@ -11,7 +11,8 @@ Three cascaded modules turn the current ground-truth depth image into a jerk com
 
 The voxel grid has no memory: it is rebuilt from every frame, as the paper writes V(t_i).
 Every pure step (`depth_to_voxels`, `voxelise`, `peripheral_distances`, `cushion_weight`,
-`avcfff`, `tracking_velocity`, `cascade`) works without an env.
+`avcfff`, `tracking_velocity`, `cascade`) works without an env; `tracking_action` is the
+cascade without avoidance, from the env's state alone.
 """
 
 from __future__ import annotations
@@ -160,6 +161,25 @@ def cascade(
     """Eq. 10 then eq. 11: a_ref = K_v (v_ref - v); u = K_a (a_ref - a), clipped to +-j_max."""
     a_ref = k_v * (np.asarray(v_ref, float) - velocity)
     return np.clip(k_a * (a_ref - np.asarray(acceleration, float)), -j_max, j_max)
+
+
+def tracking_action(
+    state: np.ndarray,
+    k_p: float = paper.K_P,
+    k_v: float = paper.K_V,
+    k_a: float = paper.K_A,
+    j_max: float = paper.J_MAX,
+) -> np.ndarray:
+    """The tracking cascade without avoidance (eq. 9 first case, 10, 11) from the env's 12-d
+    state [e_p, e_v, v, a], as an action u / j_max in [-1, 1]^3.
+
+    Relative to the moving reference (e_p = p - p_r, e_v = v - v_d) the tracking law is
+    v_ref - v_d = -K_p e_p, and eq. 10 needs only v_ref - v = (v_ref - v_d) - e_v.
+    """
+    s = np.asarray(state, float)
+    e_p, e_v, a = s[0:3], s[3:6], s[9:12]
+    v_ref_rel = tracking_velocity(e_p, np.zeros(3), np.zeros(3), k_p)
+    return cascade(v_ref_rel, e_v, a, k_v, k_a, j_max) / j_max
 
 
 # --- The controller ----------------------------------------------------------------------------

@@ -74,9 +74,12 @@ def physical_inputs(a: np.ndarray, R: np.ndarray, u: np.ndarray) -> PhysicalInpu
 
 
 def integrate_jerk(
-    p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray, dt: float
+    p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray, dt: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact solution of p''' = u over dt with u constant (the triple integrator)."""
+    """Exact solution of p''' = u over dt with u constant (the triple integrator).
+
+    dt may be a column of times (K, 1): then each output is (K, 3), the state at each time.
+    """
     return (
         p + v * dt + a * dt**2 / 2.0 + u * dt**3 / 6.0,
         v + a * dt + u * dt**2 / 2.0,

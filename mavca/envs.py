@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mavca import dynamics, paper
-from mavca.worlds import World, check_scenario, make_world
+from mavca.worlds import World, check_world_scenario, make_world
 
 # Bounds of an operator's command (`TeleopEnv.command`), inertial frame [m/s]. Forward: up to the
 # paper's highest evaluation speed; lateral and vertical: [R] steering, well inside what the
@@ -106,9 +106,9 @@ class TeleopEnv(gym.Env):
         world: World | None = None,
         body_fixed_camera: bool = paper.CAMERA_BODY_FIXED,
     ) -> None:
-        self.scenario = "custom" if world is not None else check_scenario(scenario)
+        self.scenario = "custom" if world is not None else check_world_scenario(scenario)
         self.speed = check_speed(v_d)
-        self.image_size = _check_image_size(image_size)
+        self.image_size = _check_env_image_size(image_size)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
@@ -280,7 +280,7 @@ def reward_eq8(e_p: float, failed: bool, i_max: int) -> float:
 def _sweep_points(start: dynamics.MAVState, u: np.ndarray) -> np.ndarray:
     """Positions along the exact cubic path of one control period, for the swept-sphere test."""
     ts = np.linspace(0.0, paper.DT, paper.COLLISION_SUBSTEPS + 1)[:, None]
-    return start.p + start.v * ts + start.a * ts**2 / 2.0 + u * ts**3 / 6.0
+    return dynamics.integrate_jerk(start.p, start.v, start.a, u, ts)[0]
 
 
 def check_speed(v_d: float) -> float:
@@ -333,7 +333,9 @@ def check_command(v: float | np.ndarray) -> np.ndarray:
     return arr.copy()
 
 
-def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
+def _check_env_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
+    """The env's (height, width): two ints >= 8, the smallest the encoders take (stricter than
+    mavca.camera.check_image_size, which any positive size passes)."""
     ok = (
         isinstance(image_size, tuple | list)
         and len(image_size) == 2

@@ -100,6 +100,8 @@ def check_method(method: str) -> str:
 
 
 def check_scenario(scenario: str) -> str:
+    """A scenario a trial can fly (`evaluation_scenarios`), or ValueError naming them; "train"
+    is not one (mavca.worlds.check_world_scenario accepts it)."""
     valid = evaluation_scenarios()
     if scenario not in valid:
         raise ValueError(f"unknown evaluation scenario {scenario!r}; valid: {valid}")

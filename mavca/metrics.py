@@ -32,16 +32,24 @@ from scipy.sparse.csgraph import dijkstra
 
 from mavca import paper
 from mavca.atomic import savez_atomic
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import World
 
 GROUP_KEYS = ("method", "scenario", "v_d")
 _CACHE_VERSION = 1
 
 
 # --- Per-trial quantities ----------------------------------------------------------------------
-def success(trial: Mapping) -> int:
-    """S_n: 0 if the trial collided or exceeded ||e_p|| > e_p_max, else 1."""
-    return int(not (bool(trial["collision"]) or bool(trial["deviation_exceeded"])))
+def success(trial: Mapping | pd.DataFrame) -> int | pd.Series:
+    """S_n: 0 if the trial collided or exceeded ||e_p|| > e_p_max, else 1.
+
+    The one success rule of the study. `trial` is one trial (a results row, the env's final
+    info) or a DataFrame of trials, for which it returns the column of S_n.
+    """
+    failed = np.asarray(trial["collision"], bool) | np.asarray(trial["deviation_exceeded"], bool)
+    s_n = (~failed).astype(int)
+    if isinstance(trial, pd.DataFrame):
+        return pd.Series(s_n, index=trial.index, name="S_n")
+    return int(s_n)
 
 
 def mean_displacement(p: np.ndarray, p_r: np.ndarray) -> float:
@@ -92,9 +100,7 @@ def summarize(trials: pd.DataFrame) -> pd.DataFrame:
     if missing:
         raise ValueError(f"trials lack columns {missing}; needed: {sorted(needed)}")
     df = trials.copy()
-    df["S_n"] = (~(df["collision"].astype(bool) | df["deviation_exceeded"].astype(bool))).astype(
-        int
-    )
+    df["S_n"] = success(df)
     df["_dod"] = df["S_n"] * dod_ratio(df["d_opt"].to_numpy(float), df["mean_displacement"])
     out = (
         df.groupby(list(GROUP_KEYS), sort=False)
@@ -121,27 +127,12 @@ def _table_order(df: pd.DataFrame) -> pd.DataFrame:
 
 
 # --- Ground truth geometry ---------------------------------------------------------------------
-def primitive_distance(points: np.ndarray, prim: Primitive) -> np.ndarray:
-    """Unsigned distance [m] from each point (N, 3) to the solid primitive (0 inside)."""
-    pts = np.asarray(points, float).reshape(-1, 3)
-    local = (pts - np.asarray(prim.position, float)) @ prim.rotation()  # R^T (p - c), row-wise
-    if prim.kind == "sphere":
-        return np.maximum(np.linalg.norm(local, axis=1) - prim.size[0], 0.0)
-    if prim.kind == "box":
-        q = np.maximum(np.abs(local) - np.asarray(prim.size, float), 0.0)
-        return np.linalg.norm(q, axis=1)
-    radius, half_height = prim.size
-    q_r = np.maximum(np.hypot(local[:, 0], local[:, 1]) - radius, 0.0)
-    q_z = np.maximum(np.abs(local[:, 2]) - half_height, 0.0)
-    return np.hypot(q_r, q_z)
-
-
 def world_distance(points: np.ndarray, world: World) -> np.ndarray:
     """Unsigned distance from each point (N, 3) to the nearest primitive of the world."""
     pts = np.asarray(points, float).reshape(-1, 3)
     d = np.full(len(pts), np.inf)
     for prim in world.primitives:
-        d = np.minimum(d, primitive_distance(pts, prim))
+        d = np.minimum(d, prim.distance(pts))
     return d
 
 
@@ -183,7 +174,7 @@ def blocked_mask(
         sl = tuple(slice(i[0], i[-1] + 1) for i in idx)
         gx, gy, gz = np.meshgrid(xs[sl[0]], ys[sl[1]], zs[sl[2]], indexing="ij")
         pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
-        hit = (primitive_distance(pts, prim) <= radius).reshape(gx.shape)
+        hit = (prim.distance(pts) <= radius).reshape(gx.shape)
         blocked[sl] |= hit
     return blocked
 

@@ -19,9 +19,8 @@ import numpy as np
 import torch as th
 from tqdm.auto import tqdm
 
-from mavca import paper
 from mavca.atomic import atomic_path, write_atomic
-from mavca.baseline import APFCATF
+from mavca.baseline import APFCATF, tracking_action
 from mavca.policy import DepthEncoder, save_depth_encoder, to_nchw
 from mavca.profiles import Profile, ProfileSource, load_profile
 
@@ -36,15 +35,6 @@ def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) ->
     d = depth[:, : h - h % rows, : w - w % cols]
     cells = d.reshape(n, rows, d.shape[1] // rows, cols, d.shape[2] // cols).min(axis=(2, 4))
     return (1.0 - np.minimum(cells, depth_max) / depth_max).astype(np.float32)
-
-
-def tracking_action(state: np.ndarray) -> np.ndarray:
-    """The baseline's tracking cascade without avoidance (eq. 9-11 with dist_min > delta_2),
-    as an action in [-1, 1]^3."""
-    e_p, e_v, a = state[0:3], state[3:6], state[9:12]
-    v_ref_minus_v = -paper.K_P * e_p - e_v  # -K_p e_p + v_d - v
-    u = paper.K_A * (paper.K_V * v_ref_minus_v - a)
-    return np.clip(u / paper.J_MAX, -1.0, 1.0)
 
 
 def collect_depth_frames(

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mavca import metrics
 from mavca.worlds import SCENARIOS
 
 PAPER_TABLE = Path(__file__).resolve().parents[1] / "data" / "paper" / "table1.csv"
@@ -142,8 +143,7 @@ def bootstrap_sr(
                 f"trial column {column!r} must hold booleans, got dtype {trials[column].dtype} "
                 "(read results with mavca.evaluation.load_results)"
             )
-    ok = ~(trials["collision"] | trials["deviation_exceeded"])
-    df = trials.assign(S_n=ok.astype(float))
+    df = trials.assign(S_n=metrics.success(trials).astype(float))
     alpha = (1.0 - level) / 2.0
     rows = []
     for (method, v_d), group in df.groupby(["method", "v_d"], sort=True):

@@ -43,7 +43,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
-from mavca import cli
+from mavca import cli, metrics
 from mavca.atomic import atomic_path, write_atomic
 from mavca.memory import check_replay_buffer_fits, replay_buffer_bytes
 from mavca.policy import (
@@ -189,9 +189,8 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
     while not done:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
         ret, steps, done = ret + float(reward), steps + 1, terminated or truncated
-    success = not (info.get("collision", False) or info.get("deviation_exceeded", False))
     return {
-        "success": bool(success),
+        "success": bool(metrics.success(info)),
         "steps": steps,
         "return": ret,
         "collision": bool(info.get("collision", False)),

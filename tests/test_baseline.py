@@ -74,6 +74,25 @@ def test_cascade():
     np.testing.assert_allclose(u, [paper.J_MAX, -paper.J_MAX, 0.0])
 
 
+def test_tracking_action_from_hover_accelerates_along_x():
+    state = np.zeros(12, np.float32)
+    state[3] = -2.0  # e_v = v - v_d at rest
+    np.testing.assert_allclose(baseline.tracking_action(state), [1.0, 0.0, 0.0])
+    state = np.zeros(12, np.float32)
+    state[1] = 1.0  # 1 m to the left of the line, moving at v_d
+    np.testing.assert_allclose(baseline.tracking_action(state), [0.0, -0.15, 0.0])
+
+
+def test_tracking_action_is_the_controllers_law_without_obstacles():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        p, p_r, v, a = rng.normal(0, 2, (4, 3))
+        v_d = np.array([rng.uniform(1, 4), 0.0, 0.0])
+        u = baseline.cascade(baseline.tracking_velocity(p, p_r, v_d), v, a)
+        state = np.concatenate([p - p_r, v - v_d, v, a])
+        np.testing.assert_allclose(baseline.tracking_action(state), u / paper.J_MAX, atol=1e-12)
+
+
 def test_act_needs_depth():
     with pytest.raises(ValueError, match="with_depth=True"):
         baseline.APFCATF().act({"image": np.zeros((8, 8, 3), np.uint8)}, {})
@@ -184,9 +203,7 @@ def test_voxels_lie_on_true_surfaces():
     # ... and nothing beyond 20 m of depth is kept.
     assert voxels[:, 0].max() <= paper.APF_DEPTH_MAX + paper.APF_VOXEL
     for prim in objects:  # every object is seen
-        from mavca.metrics import primitive_distance
-
-        assert (primitive_distance(voxels, prim) < paper.APF_VOXEL).sum() > 10
+        assert (prim.distance(voxels) < paper.APF_VOXEL).sum() > 10
 
 
 def test_dist_min_agrees_with_fcl():

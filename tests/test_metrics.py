@@ -76,12 +76,12 @@ def test_ace_saturated_jerk_is_twelve():
 def test_primitive_distance():
     box = Primitive("box", (0, 0, 0), (1.0, 2.0, 3.0), rpy=(0, 0, np.pi / 2))  # long axis -> x
     pts = np.array([[0, 0, 0], [3, 0, 0], [0, 2, 0], [3, 2, 4]], float)
-    np.testing.assert_allclose(metrics.primitive_distance(pts, box), [0, 1, 1, np.sqrt(3)])
+    np.testing.assert_allclose(box.distance(pts), [0, 1, 1, np.sqrt(3)])
     cyl = Primitive("cylinder", (1, 0, 0), (0.5, 1.0))
     pts = np.array([[1, 2, 0], [1, 0, 3], [1, 1.5, 2]], float)
-    np.testing.assert_allclose(metrics.primitive_distance(pts, cyl), [1.5, 2, np.sqrt(2)])
+    np.testing.assert_allclose(cyl.distance(pts), [1.5, 2, np.sqrt(2)])
     sph = Primitive("sphere", (0, 0, 1), (0.5,))
-    np.testing.assert_allclose(metrics.primitive_distance([[0, 0, 3]], sph), [1.5])
+    np.testing.assert_allclose(sph.distance([[0, 0, 3]]), [1.5])
 
 
 def test_optimal_path_around_one_box():

@@ -146,15 +146,6 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
-def test_tracking_action_from_hover_accelerates_along_x():
-    state = np.zeros(12, np.float32)
-    state[3] = -2.0  # e_v = v - v_d at rest
-    np.testing.assert_allclose(pretrain.tracking_action(state), [1.0, 0.0, 0.0])
-    state = np.zeros(12, np.float32)
-    state[1] = 1.0  # 1 m to the left of the line, moving at v_d
-    np.testing.assert_allclose(pretrain.tracking_action(state), [0.0, -0.15, 0.0])
-
-
 def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
     p = fake(
         "smoke",

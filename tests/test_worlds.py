@@ -16,7 +16,7 @@ from mavca import paper  # noqa: E402
 from mavca.plotting import draw_world_side, draw_world_topdown, outline  # noqa: E402
 from mavca.worlds import catalog, materials, scenarios, scenes  # noqa: E402
 from mavca.worlds.primitives import Primitive, World  # noqa: E402
-from mavca.worlds.scenarios import ALL_SCENARIOS, SCENARIOS, check_scenario, make_world  # noqa: E402
+from mavca.worlds.scenarios import ALL_SCENARIOS, SCENARIOS, check_world_scenario, make_world  # noqa: E402
 
 CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
 TRAIN_SEEDS = (0, 1, 2)
@@ -36,7 +36,7 @@ def near_line(prims, x_max: float, margin: float) -> bool:
     """Some point (x, 0, 0), 0 <= x <= x_max, lies within margin of the object's geometry."""
     xs = np.arange(0.0, x_max + 1e-9, 0.05)
     pts = np.stack([xs, 0 * xs, 0 * xs], axis=1)
-    return any(scenes.signed_distance(p, pts).min() <= margin for p in prims)
+    return any(p.distance(pts, signed=True).min() <= margin for p in prims)
 
 
 def train_world(seed: int) -> World:
@@ -55,17 +55,17 @@ def test_signed_distance_known_answers():
         (1.0, 2.0, 3.0),
         (1.0 + 1.0 + 3.0, 2.0 + 2.0 + 4.0, 3.0),
     ]
-    np.testing.assert_allclose(scenes.signed_distance(b, pts), [1.5, 0.25, -0.5, 5.0], atol=1e-12)
+    np.testing.assert_allclose(b.distance(pts, signed=True), [1.5, 0.25, -0.5, 5.0], atol=1e-12)
     c = Primitive("cylinder", (0.0, 0.0, 0.0), (1.0, 2.0), rpy=(math.pi / 2, 0.0, 0.0))  # axis y
     np.testing.assert_allclose(
-        scenes.signed_distance(
-            c, [(3.0, 0.0, 0.0), (0.0, 5.0, 0.0), (0.0, 0.0, 0.0), (4.0, 6.0, 0.0)]
+        c.distance(
+            [(3.0, 0.0, 0.0), (0.0, 5.0, 0.0), (0.0, 0.0, 0.0), (4.0, 6.0, 0.0)], signed=True
         ),
         [2.0, 3.0, -1.0, 5.0],
         atol=1e-12,
     )
     s = Primitive("sphere", (1.0, 1.0, 1.0), (0.5,))
-    np.testing.assert_allclose(scenes.signed_distance(s, [(1.0, 1.0, 3.0)]), [1.5])
+    np.testing.assert_allclose(s.distance([(1.0, 1.0, 3.0)], signed=True), [1.5])
     # it spans x in [0, 2], y in [0, 4], z in [2.5, 3.5]: the line passes 2.5 m below its edge
     assert scenes.line_distance([b], x_max=10.0) == pytest.approx(2.5, abs=1e-9)
     assert scenes.line_distance([b], x_max=-1.0) == math.inf
@@ -222,8 +222,8 @@ def test_corridor_shell_encloses_the_flight_volume():
     outside = np.array(
         [[50.0, 0.0, -2.1], [50.0, 8.1, 0.0], [50.0, 0.0, 8.1], [-10.1, 0, 0], [190.1, 0.0, 0.0]]
     )
-    d_in = np.min([scenes.signed_distance(p, inside) for p in w.primitives], axis=0)
-    d_out = np.min([scenes.signed_distance(p, outside) for p in w.primitives], axis=0)
+    d_in = np.min([p.distance(inside, signed=True) for p in w.primitives], axis=0)
+    d_out = np.min([p.distance(outside, signed=True) for p in w.primitives], axis=0)
     assert (d_in > 0).all() and (d_out < 0).all()
 
 
@@ -235,7 +235,7 @@ def test_start_zone_is_clear(name):
     starts = np.stack([0 * ys, ys, 0 * ys], axis=1)
     for _, prims in objects_of(w):
         for p in prims:
-            assert scenes.signed_distance(p, starts).min() > 5.0
+            assert p.distance(starts, signed=True).min() > 5.0
 
 
 def test_training_like_and_unlike_use_their_own_catalogs():
@@ -289,10 +289,10 @@ def test_scenario_names():
     assert SCENARIOS == ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")
     assert ALL_SCENARIOS == ("train", "empty") + SCENARIOS
     assert set(scenarios.SCENARIO_SEEDS) == set(SCENARIOS)
-    assert check_scenario("TL1") == "TL1"
+    assert check_world_scenario("TL1") == "TL1"
     for bad in ("tl1", "TL5", ""):
         with pytest.raises(ValueError, match="TU4"):
-            check_scenario(bad)
+            check_world_scenario(bad)
         with pytest.raises(ValueError):
             make_world(bad)
 

@@ -58,6 +58,27 @@ class Primitive:
         ext = np.abs(self.rotation()) @ half
         return c - ext, c + ext
 
+    def distance(self, points: np.ndarray, signed: bool = False) -> np.ndarray:
+        """Exact distance [m] from each point (N, 3) to the solid: 0 inside, or with
+        signed=True minus the depth below the surface. The metrics' ground-truth grid and the
+        scene generators' clearance tests both measure with it."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        local = (pts - np.asarray(self.position, dtype=float)) @ self.rotation()  # R^T (p - c)
+        if self.kind == "sphere":
+            d = np.linalg.norm(local, axis=1) - self.size[0]
+            return d if signed else np.maximum(d, 0.0)
+        if self.kind == "box":
+            q = np.abs(local) - np.asarray(self.size, dtype=float)
+            outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        else:
+            radius, half_height = self.size
+            q = np.stack(
+                [np.hypot(local[:, 0], local[:, 1]) - radius, np.abs(local[:, 2]) - half_height],
+                axis=1,
+            )
+            outside = np.hypot(np.maximum(q[:, 0], 0.0), np.maximum(q[:, 1], 0.0))
+        return outside + np.minimum(q.max(axis=1), 0.0) if signed else outside
+
 
 @dataclass(frozen=True)
 class World:
@@ -91,26 +112,3 @@ def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     return rz @ ry @ rx
-
-
-def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
-    """Rotation matrix -> quaternion (x, y, z, w), pybullet's order."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
-        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
-        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
-        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
-        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    return (float(x), float(y), float(z), float(w))

@@ -33,8 +33,9 @@ SCENARIO_SEEDS = {
 TRAIN_SEED_RANGE = (2**32, 2**63)  # training corridor seeds; evaluation seeds lie below
 
 
-def check_scenario(name: str) -> str:
-    """Return name if it is a scenario, else raise ValueError naming the valid ones."""
+def check_world_scenario(name: str) -> str:
+    """Return name if make_world builds it (every scenario, "train" and "empty" included), else
+    raise ValueError naming the valid ones. Trials accept fewer: mavca.evaluation.check_scenario."""
     if name not in ALL_SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid: {ALL_SCENARIOS}")
     return name
@@ -43,7 +44,7 @@ def check_scenario(name: str) -> str:
 def make_world(scenario: str, rng: np.random.Generator | None = None) -> World:
     """The World of a scenario. "train": a new corridor drawn from rng (fresh entropy if None);
     every other scenario: the same cached World on every call (rng is ignored)."""
-    check_scenario(scenario)
+    check_world_scenario(scenario)
     if scenario != "train":
         return _fixed_world(scenario)
     rng = np.random.default_rng() if rng is None else rng

@@ -90,21 +90,6 @@ PG_MATERIALS = {
 # --- Geometry ------------------------------------------------------------------------------
 
 
-def signed_distance(prim: Primitive, points: np.ndarray) -> np.ndarray:
-    """Exact signed distance from points (N, 3) to a primitive (negative inside) [m]."""
-    pts = np.atleast_2d(np.asarray(points, dtype=float))
-    local = (pts - np.asarray(prim.position)) @ prim.rotation()  # = R^T (p - c), row-wise
-    if prim.kind == "sphere":
-        return np.linalg.norm(local, axis=1) - prim.size[0]
-    if prim.kind == "box":
-        q = np.abs(local) - np.asarray(prim.size)
-    else:
-        r, hh = prim.size
-        q = np.stack([np.hypot(local[:, 0], local[:, 1]) - r, np.abs(local[:, 2]) - hh], axis=1)
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
-    return outside + np.minimum(q.max(axis=1), 0.0)
-
-
 def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
     """Distance from a set of primitives to the requested line {(x, 0, 0): 0 <= x <= x_max}."""
     best = math.inf
@@ -115,7 +100,7 @@ def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
             continue
         xs = np.append(np.arange(x0, x1, LINE_SAMPLE_STEP), x1)
         pts = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
-        best = min(best, float(signed_distance(p, pts).min()))
+        best = min(best, float(p.distance(pts, signed=True).min()))
     return best
 
 
