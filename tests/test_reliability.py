@@ -373,3 +373,90 @@ def test_a_failing_notebook_is_one_line_naming_the_kept_notebook(tmp_path, monke
     )
     assert failed.exists() and not executed.exists()
     assert [p.name for p in tmp_path.iterdir()] == [failed.name]
+
+
+# --- 8. training: one-line errors, honest checkpoints, one profile per run ------------------
+def _train_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mavca.train", *args], capture_output=True, text=True
+    )
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--total-steps", "0"], "--total-steps: must be an integer >= 1, got '0'"),
+        (["--seed", "-1"], "--seed: must be an integer >= 0, got '-1'"),
+    ],
+)
+def test_train_cli_refuses_bad_numbers_in_one_line(tmp_path, args, message):
+    out = _train_cli("--profile", "smoke", "--out", str(tmp_path / "run"), *args)
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_negative_seed_is_refused_by_train(tmp_path):
+    from mavca import train
+
+    with pytest.raises(ValueError, match="seed must be an integer >= 0, got -1"):
+        train.train("smoke", tmp_path / "run", seed=-1)
+
+
+def _checkpoint(run: Path, model: bytes | None = None, buffer: bytes = b"\x80\x04N.") -> Path:
+    import io
+    import zipfile
+
+    ckpt = run / "checkpoints"
+    ckpt.mkdir(parents=True)
+    if model is None:
+        data = io.BytesIO()
+        with zipfile.ZipFile(data, "w") as z:
+            z.writestr("data", "{}")
+        model = data.getvalue()
+    (ckpt / "model_200.zip").write_bytes(model)
+    (ckpt / "buffer_200.pkl").write_bytes(buffer)
+    names = {"step": 200, "model": "model_200.zip", "buffer": "buffer_200.pkl"}
+    (ckpt / "latest.json").write_text(json.dumps(names))
+    return ckpt
+
+
+@pytest.mark.parametrize("damaged", ["model", "buffer", "latest"])
+def test_a_damaged_checkpoint_names_the_right_file(tmp_path, damaged):
+    from mavca import train
+
+    ckpt = _checkpoint(tmp_path / "run")
+    target = {"model": "model_200.zip", "buffer": "buffer_200.pkl", "latest": "latest.json"}
+    (ckpt / target[damaged]).write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError) as err:
+        train.train("smoke", tmp_path / "run", resume=True)
+    assert str(ckpt / target[damaged]) in str(err.value)
+    assert ".zip.zip" not in str(err.value) and ".pkl.pkl" not in str(err.value)
+
+
+def test_resume_refuses_another_profile_naming_the_keys(tmp_path):
+    import yaml
+
+    from mavca import train
+    from mavca.profiles import load_profile
+
+    _checkpoint(tmp_path / "run")
+    saved = load_profile("smoke").to_dict()
+    saved["sac"]["batch_size"] = 64
+    saved["env"]["image_size"] = [72, 128]
+    saved["total_steps"] = 100  # a resumed run may train further
+    (tmp_path / "run" / "profile.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(ValueError, match=r"differs .* in env\.image_size, sac\.batch_size;"):
+        train.train("smoke", tmp_path / "run", resume=True)
+
+
+def test_the_memory_guard_is_one_line(tmp_path, monkeypatch, capsys):
+    from mavca import cli, memory, train
+
+    def too_big(*args, **kwargs):
+        memory.check_replay_buffer_fits(2**40, 0.5, available=2**30)
+
+    monkeypatch.setattr(train, "train", too_big)
+    assert cli.run(train.main, ["--out", str(tmp_path)], "mavca.train") == 1
+    err = capsys.readouterr().err
+    assert err.startswith("mavca.train: error: the replay buffer needs 1024.0 GiB")
+    assert err.count("\n") == 1
