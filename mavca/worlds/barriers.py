@@ -34,18 +34,27 @@ BEAM_CENTRE = (0.8, 5.5)  # centre height of a beam above the floor [m]
 BEAM_HALF = (0.25, 0.6)  # half height of a beam (or of a pipe rack's bundle) [m]
 
 ROLES = ("wall", "low", "high", "beam")
-TRAIN_KINDS = {"wall": "partition_wall", "low": "counter", "high": "hanging_panel",
-               "beam": "duct"}  # fmt: skip
-HELDOUT_KINDS = {"wall": "glass_screen", "low": "barrier_rail", "high": "banner",
-                 "beam": "pipe_rack"}  # fmt: skip
+TRAIN_KINDS = {"wall": "partition_wall", "low": "counter", "high": "hanging_panel", "beam": "duct"}
+HELDOUT_KINDS = {
+    "wall": "glass_screen",
+    "low": "barrier_rail",
+    "high": "banner",
+    "beam": "pipe_rack",
+}
 
 Frame = tuple[float, float, float, float]  # x, half width, floor z, ceiling z
 
 
 def _prim(kind: str, centre, size, rpy, material: str, label: str) -> Primitive:  # noqa: ANN001
     """A primitive with plain Python floats (no numpy scalars in a World)."""
-    return Primitive(kind, tuple(float(v) for v in centre), tuple(float(v) for v in size),
-                     tuple(float(v) for v in rpy), material, label)  # fmt: skip
+    return Primitive(
+        kind,
+        tuple(float(v) for v in centre),
+        tuple(float(v) for v in size),
+        tuple(float(v) for v in rpy),
+        material,
+        label,
+    )
 
 
 def _box(lo, hi, material: str, label: str) -> Primitive:  # noqa: ANN001 (3-sequences)
@@ -55,8 +64,9 @@ def _box(lo, hi, material: str, label: str) -> Primitive:  # noqa: ANN001 (3-seq
 
 def _bar_y(x: float, y0: float, y1: float, zc: float, r: float, material: str, label: str):  # noqa: ANN202
     """A horizontal cylinder along y from y0 to y1 at height zc."""
-    return _prim("cylinder", (x, (y0 + y1) / 2, zc), (r, (y1 - y0) / 2), (np.pi / 2, 0, 0),
-                 material, label)  # fmt: skip
+    return _prim(
+        "cylinder", (x, (y0 + y1) / 2, zc), (r, (y1 - y0) / 2), (np.pi / 2, 0, 0), material, label
+    )
 
 
 def _post(x: float, y: float, z0: float, z1: float, r: float, material: str, label: str):  # noqa: ANN202
@@ -153,8 +163,11 @@ def banner(frame: Frame, rng: np.random.Generator, material: str) -> list[Primit
     prims = [_bar_y(x, -w, w, z1 - 0.1, 0.06, material, label)]
     for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
         low = bottom + rng.uniform(0.0, 0.3)
-        prims.append(_box((x - 0.02, c0 + 0.02, low + 0.05), (x + 0.02, c1 - 0.02, z1 - 0.1),
-                          material, label))  # fmt: skip
+        prims.append(
+            _box(
+                (x - 0.02, c0 + 0.02, low + 0.05), (x + 0.02, c1 - 0.02, z1 - 0.1), material, label
+            )
+        )
         prims.append(_bar_y(x, c0 + 0.02, c1 - 0.02, low + 0.05, 0.05, material, label))
     return prims
 
@@ -211,5 +224,6 @@ def build_barrier(
     """The primitives of one barrier of `kind` at x across the corridor (opening from rng)."""
     if kind not in BUILDERS:
         raise ValueError(f"unknown barrier kind {kind!r}; valid: {ALL_KINDS}")
-    return BUILDERS[kind]((float(x), float(half_width), float(floor_z), float(ceiling_z)), rng,
-                          material)  # fmt: skip
+    return BUILDERS[kind](
+        (float(x), float(half_width), float(floor_z), float(ceiling_z)), rng, material
+    )

@@ -1,0 +1,92 @@
+"""What a user checks first: does the policy fly the operator's line, and does it see?
+
+- `empty` corridor at 2 m/s, 10 noisy trials (seeds 0-9): mean ||e_p|| after the first 20 s.
+- The probe corridors (`mavca.worlds.probes`, not from the generator): SR of the policy and
+  of APF-CATF over noisy trials, at each requested speed.
+
+    python benchmarks/policy_check.py --policy data/models/cpu/policy.zip [--trials 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from mavca import paper
+from mavca.baseline import APFCATF
+from mavca.envs import TeleopEnv
+from mavca.evaluation import load_policy, policy_image_size
+from mavca.worlds import make_world
+from mavca.worlds.probes import PROBES, probe_world
+
+SETTLE_S = 20.0  # e_p is averaged after this time (the start offset has been recovered) [s]
+
+
+def fly(world, method: str, model, v_d: float, seed: int) -> dict:  # noqa: ANN001
+    """One noisy trial; success and the e_p trace."""
+    size = policy_image_size(model) if method == "sac" else paper.IMAGE_SIZE
+    env = TeleopEnv(v_d=v_d, image_size=size, with_depth=method == "apf", world=world)
+    obs, info = env.reset(seed=seed)
+    apf = APFCATF()
+    e_p, done = [], False
+    while not done:
+        if method == "sac":
+            action = model.predict(obs, deterministic=True)[0]
+        else:
+            action = apf.act(obs, info)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        e_p.append(float(np.linalg.norm(info["position"] - info["reference"])))
+    env.close()
+    ok = not (info["collision"] or info["deviation_exceeded"])
+    return {"success": ok, "e_p": e_p, "x": float(info["position"][0])}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default="data/models/cpu/policy.zip")
+    parser.add_argument("--trials", type=int, default=10)
+    parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
+    parser.add_argument("--methods", nargs="+", default=["sac", "apf"])
+    parser.add_argument("--probes", nargs="*", default=list(PROBES))
+    parser.add_argument("--skip-empty", action="store_true")
+    parser.add_argument("--json", default=None, help="also write the numbers to this file")
+    args = parser.parse_args()
+    model = load_policy(args.policy)
+    out: dict = {}
+    t0 = time.time()
+    if not args.skip_empty:
+        settle = int(SETTLE_S * paper.F_S)
+        runs = [fly(make_world("empty"), "sac", model, 2.0, s) for s in range(args.trials)]
+        after = [np.mean(r["e_p"][settle:]) for r in runs]
+        out["empty_2.0"] = {
+            "mean_e_p_after_20s": float(np.mean(after)),
+            "sr": float(np.mean([r["success"] for r in runs])),
+        }
+        print(
+            f"empty 2.0 m/s: mean |e_p| after 20 s = {np.mean(after):.2f} m "
+            f"(per trial {np.round(after, 2).tolist()}), {time.time() - t0:.0f} s"
+        )
+    for name in args.probes:
+        world = probe_world(name)
+        for method in args.methods:
+            for v in args.speeds:
+                runs = [fly(world, method, model, v, s) for s in range(args.trials)]
+                sr = float(np.mean([r["success"] for r in runs]))
+                out[f"{name}_{method}_{v}"] = sr
+                xs = [round(r["x"]) for r in runs]
+                print(
+                    f"{name:10s} {method} {v} m/s: SR {sr:.1f}  x reached {xs}  "
+                    f"{time.time() - t0:.0f} s",
+                    flush=True,
+                )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

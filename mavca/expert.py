@@ -1,0 +1,248 @@
+"""A privileged expert: plans on the ground-truth grid and flies the plan with the cascade.
+
+It sees what the policy never does (the world's primitives), so it is a teacher, not a method:
+its demonstrations warm-start the policy (`mavca.imitation`), and it labels the states the
+policy visits (DAgger). The plan is a cost-to-go over a 0.5 m grid, computed once per world by
+dynamic programming along x (every move advances one cell in x and at most one cell in y and
+z, and moves sideways only every EXPERT_STRIDE-th cell, so the plan never asks for more than
+atan(1 / EXPERT_STRIDE) off the flight direction, which the jerk-limited MAV can follow):
+
+    edge cost = length * (1 + EXPERT_LAMBDA * e + EXPERT_CLEARANCE_GAIN * max(0, 1 - c / C))
+
+with e the distance of the cell to the requested line (the S-DOD cost of eq. 12) and c its
+clearance to the nearest obstacle (distance transform of the free grid, C = EXPERT_CLEARANCE):
+the plan hugs the line where nothing is in the way and passes obstacles with room to spare.
+Cells within MAV radius + EXPERT_MARGIN of a primitive are blocked.
+
+The controller looks ahead along the plan from the MAV's current cell (defined everywhere, so
+it can label any visited state), aims the lateral velocity at the plan point `lookahead` ahead
+and the forward velocity at v_d plus a correction of the lag behind p_r, then applies the
+baseline's velocity and acceleration layers (eq. 10, 11).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from scipy import ndimage
+
+from mavca import metrics, paper
+from mavca.baseline import cascade
+from mavca.worlds.primitives import World
+
+EXPERT_VOXEL = 0.5  # grid of the plan [m] (the S-DOD grid)
+EXPERT_MARGIN = 0.3  # blocked within MAV radius + this of an obstacle [m]
+EXPERT_STRIDE = 3  # a sideways move at most every 3rd cell in x (slope 1/3)
+EXPERT_LAMBDA = 1.0  # weight of the distance to the line in the edge cost [1/m]
+EXPERT_CLEARANCE = 1.5  # clearance below which the edge cost grows [m]
+EXPERT_CLEARANCE_GAIN = 4.0  # weight of the clearance penalty
+EXPERT_HORIZON = 12  # rollout steps of each candidate (2.4 s)
+EXPERT_PHASE = 3  # steps of the first jerk level of a candidate
+EXPERT_LEVELS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # first-phase jerk levels per axis (action units)
+EXPERT_COLLISION_COST = 1e4  # a rollout point in a blocked cell (earlier costs more)
+EXPERT_ACCEL_COST = 0.5  # terminal lateral/vertical acceleration, for a calm arrival
+EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
+EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
+EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
+
+
+class Plan:
+    """Cost-to-go of one world on the expert grid, and the greedy move out of every cell."""
+
+    def __init__(self, world: World, resolution: float = EXPERT_VOXEL) -> None:
+        self.world, self.resolution = world, resolution
+        self.axes = metrics.dod_grid(world, resolution)
+        xs, ys, zs = self.axes
+        blocked = metrics.blocked_mask(world, self.axes, paper.MAV_RADIUS + EXPERT_MARGIN)
+        free = ~blocked
+        clearance = ndimage.distance_transform_edt(free) * resolution
+        _, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
+        penalty = np.maximum(0.0, 1.0 - clearance / EXPERT_CLEARANCE)
+        cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + EXPERT_CLEARANCE_GAIN * penalty
+        self.free = free
+        self.cost_to_go, self.move = _dynamic_programme(
+            free, cell, xs, world.x_max, resolution, EXPERT_STRIDE
+        )
+        finite = self.cost_to_go[np.isfinite(self.cost_to_go)]
+        self._worst = float(finite.max(initial=0.0)) + 1.0
+
+    def index(self, p: np.ndarray) -> tuple[int, int, int]:
+        """The grid cell nearest to p (clipped into the grid)."""
+        return tuple(
+            int(np.clip(np.rint((c - ax[0]) / self.resolution), 0, len(ax) - 1))
+            for c, ax in zip(p, self.axes, strict=True)
+        )
+
+    def _indices(self, pts: np.ndarray) -> tuple[np.ndarray, ...]:
+        return tuple(
+            np.clip(np.rint((pts[:, a] - ax[0]) / self.resolution).astype(int), 0, len(ax) - 1)
+            for a, ax in enumerate(self.axes)
+        )
+
+    def blocked_at(self, pts: np.ndarray) -> np.ndarray:
+        """True for points (N, 3) in a blocked cell or outside the grid laterally."""
+        idx = self._indices(pts)
+        out = np.zeros(len(pts), dtype=bool)
+        for a, ax in enumerate(self.axes[1:], start=1):
+            out |= (pts[:, a] < ax[0]) | (pts[:, a] > ax[-1])
+        return out | ~self.free[idx]
+
+    def cost_at(self, pts: np.ndarray) -> np.ndarray:
+        """Cost-to-go of the cells of points (N, 3); blocked cells: the worst finite cost + 1."""
+        c = self.cost_to_go[self._indices(pts)]
+        return np.where(np.isfinite(c), c, self._worst)
+
+    def point(self, idx: tuple[int, int, int]) -> np.ndarray:
+        return np.array([ax[i] for ax, i in zip(self.axes, idx, strict=True)])
+
+    def ahead(self, p: np.ndarray, distance: float) -> np.ndarray:
+        """The plan point `distance` ahead in x of the cell nearest to p (the cheapest free
+        neighbour cell is the start when p's own cell is blocked)."""
+        i, j, k = self._start(p)
+        steps = max(1, int(round(distance / self.resolution)))
+        nx = len(self.axes[0])
+        for _ in range(steps):
+            if i >= nx - 1:
+                break
+            dj, dk = self.move[i, j, k]
+            i, j, k = i + 1, j + int(dj), k + int(dk)
+        return self.point((i, j, k))
+
+    def _start(self, p: np.ndarray) -> tuple[int, int, int]:
+        i, j, k = self.index(p)
+        if np.isfinite(self.cost_to_go[i, j, k]):
+            return i, j, k
+        ny, nz = self.free.shape[1:]
+        best, arg = np.inf, (i, j, k)
+        for dj in range(-3, 4):
+            for dk in range(-3, 4):
+                jj, kk = j + dj, k + dk
+                if 0 <= jj < ny and 0 <= kk < nz and self.cost_to_go[i, jj, kk] < best:
+                    best, arg = self.cost_to_go[i, jj, kk], (i, jj, kk)
+        return arg
+
+
+def _dynamic_programme(
+    free: np.ndarray,
+    cell: np.ndarray,
+    xs: np.ndarray,
+    x_max: float,
+    resolution: float,
+    stride: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Backward DP over x slices: cost-to-go (inf where blocked or stuck) and the best (dy, dz)
+    move of every cell. The goal is every free cell of the slice nearest to x_max."""
+    nx, ny, nz = free.shape
+    goal = int(np.argmin(np.abs(xs - x_max)))
+    cost = np.full(free.shape, np.inf)
+    move = np.zeros((nx, ny, nz, 2), dtype=np.int8)
+    cost[goal:][free[goal:]] = 0.0
+    moves = [(dj, dk) for dj in (-1, 0, 1) for dk in (-1, 0, 1)]
+    lengths = {m: resolution * np.sqrt(1.0 + m[0] ** 2 + m[1] ** 2) for m in moves}
+    for i in range(goal - 1, -1, -1):
+        best = np.full((ny, nz), np.inf)
+        arg = np.zeros((ny, nz, 2), dtype=np.int8)
+        for dj, dk in moves if i % stride == 0 else [(0, 0)]:
+            nxt = np.full((ny, nz), np.inf)
+            src_j = slice(max(0, -dj), ny - max(0, dj))
+            src_k = slice(max(0, -dk), nz - max(0, dk))
+            dst_j = slice(max(0, dj), ny - max(0, -dj))
+            dst_k = slice(max(0, dk), nz - max(0, -dk))
+            nxt[src_j, src_k] = cost[i + 1, dst_j, dst_k]
+            ahead = np.roll(np.roll(cell[i + 1], -dj, 0), -dk, 1)
+            c = nxt + lengths[(dj, dk)] * 0.5 * (cell[i] + ahead)
+            better = c < best
+            best[better] = c[better]
+            arg[better] = (dj, dk)
+        best[~free[i]] = np.inf
+        cost[i], move[i] = best, arg
+    return cost, move
+
+
+class Expert:
+    """The privileged controller: `act(obs, info)` -> action in [-1, 1]^3, as APFCATF.
+
+    Needs `info["world"]` at the first step of each world (TeleopEnv's reset info carries it);
+    plans are cached per world.
+    """
+
+    def __init__(self) -> None:
+        self._plans: dict[int, Plan] = {}
+        self.world: World | None = None
+
+    def plan(self, world: World) -> Plan:
+        key = id(world)
+        if key not in self._plans:
+            if len(self._plans) > 4:
+                self._plans.clear()
+            self._plans[key] = Plan(world)
+        self.world = world
+        return self._plans[key]
+
+    def reset(self, world: World) -> None:
+        self.plan(world)
+
+    def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
+        del obs  # privileged: the expert reads the world, not the camera
+        world = info.get("world", self.world)
+        if world is None:
+            raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
+        plan = self.plan(world)
+        return expert_action(plan, info)
+
+
+def _candidates() -> np.ndarray:
+    """Lateral/vertical jerk sequences (K, H, 2) in action units: one level for the first
+    EXPERT_PHASE steps, another for the rest of the horizon."""
+    levels = np.array(EXPERT_LEVELS)
+    first = np.array([(a, b) for a in levels for b in levels])
+    second = np.array([(a, b) for a in (-1.0, 0.0, 1.0) for b in (-1.0, 0.0, 1.0)])
+    seqs = []
+    for f in first:
+        for g in second:
+            seqs.append([f] * EXPERT_PHASE + [g] * (EXPERT_HORIZON - EXPERT_PHASE))
+    return np.array(seqs)
+
+
+_CANDIDATES = None
+
+
+def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
+    """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
+    cascade; the lateral and vertical jerk is the first move of the candidate sequence whose
+    rollout (exact triple integrator) stays clear and ends at the lowest cost-to-go."""
+    global _CANDIDATES
+    if _CANDIDATES is None:
+        _CANDIDATES = _candidates()
+    p = np.asarray(info["position"], float)
+    v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
+    v_d = np.asarray(info["v_d"], float)
+    speed = float(np.linalg.norm(v_d))
+    lag = float(np.asarray(info["reference"], float)[0] - p[0])
+    v_ref_x = min(speed + EXPERT_K_X * lag, EXPERT_V_MAX_FACTOR * speed)
+    u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
+    u_x /= paper.J_MAX
+
+    seqs = _CANDIDATES
+    k, h = seqs.shape[:2]
+    dt = paper.DT
+    pos = np.tile(p, (k, 1))
+    vel = np.tile(v, (k, 1))
+    acc = np.tile(a, (k, 1))
+    penalty = np.zeros(k)
+    for step in range(h):
+        u = np.empty((k, 3))
+        u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
+        u[:, 1:] = seqs[:, step] * paper.J_MAX
+        for frac in (0.5, 1.0):
+            q = pos + vel * dt * frac + acc * (dt * frac) ** 2 / 2 + u * (dt * frac) ** 3 / 6
+            penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
+        pos, vel, acc = (
+            pos + vel * dt + acc * dt**2 / 2 + u * dt**3 / 6,
+            vel + acc * dt + u * dt**2 / 2,
+            acc + u * dt,
+        )
+    score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
+    best = int(np.argmin(score))
+    return np.array([u_x, *seqs[best, 0]], dtype=np.float32)

@@ -1,0 +1,264 @@
+"""Warm-start the cpu policy from the privileged expert: demonstrations, then DAgger.
+
+On two CPU cores SAC from scratch learns to hold a free lane, not to look (the corridors now
+have none, and it then collides). The route measured here instead:
+
+1. *Demonstrations*: the expert (`mavca.expert`, which plans on the ground-truth world) flies
+   training corridors, its actions perturbed by AR(1) noise so that recoveries are seen too.
+   Every frame is kept with its coarse depth target.
+2. *Encoder*: the frozen depth encoder of the cpu profile is fitted on those frames (RGB -> the
+   per-cell proximity grid; `mavca.pretrain.fit_depth_encoder`).
+3. *Behaviour cloning*: SAC's actor (the 256-128-64 MLP of Fig. 2 on embedding + 12-d state)
+   regresses the expert's action (MSE on the squashed mean).
+4. *DAgger*: the actor flies (with probability `beta` an episode is flown by the expert), the
+   expert labels every visited state, the data is aggregated and the actor refitted.
+
+The policy deployed sees RGB + state only; the expert is used in training only. The result is
+exported as the usual pixel SAC model (encoder inside), so evaluation is unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from mavca.envs import TeleopEnv
+from mavca.expert import Expert
+from mavca.profiles import Profile, load_profile
+
+DEMO_SPEEDS = (2.0, 3.5)  # v_d of demonstration episodes ~ U(lo, hi) [m/s]
+NOISE_STD = (0.0, 0.6)  # AR(1) perturbation std per episode ~ U(lo, hi) (action units)
+NOISE_RHO = 0.8
+BC_EPOCHS = 30
+BC_BATCH = 256
+BC_LR = 1e-3
+
+
+def _episode_speed(rng: np.random.Generator) -> float:
+    return float(rng.uniform(*DEMO_SPEEDS))
+
+
+def collect(
+    seed: int,
+    n_steps: int,
+    image_size: tuple[int, int],
+    grid: tuple[int, int],
+    depth_max: float,
+    actor_path: str | None = None,
+    encoder_path: str | None = None,
+    beta: float = 1.0,
+) -> dict[str, np.ndarray]:
+    """Fly training corridors for n_steps, labelling every step with the expert's action.
+
+    Without an actor: the expert flies (noisy), and frames + depth targets are kept. With one:
+    each episode is flown by the expert with probability beta, else by the actor on the
+    encoder's features (then only features are kept).
+    """
+    from mavca.policy import load_depth_encoder
+    from mavca.pretrain import depth_targets
+    from mavca.vecenv import encode_batch
+
+    th.set_num_threads(1)
+    rng = np.random.default_rng(seed)
+    actor = th.jit.load(actor_path) if actor_path else None
+    encoder = load_depth_encoder(encoder_path) if encoder_path else None
+    expert = Expert()
+    out: dict[str, list] = {"state": [], "action": [], "image": [], "target": [], "feature": []}
+    stats = {"episodes": 0, "successes": 0}
+    while len(out["action"]) < n_steps:
+        env = TeleopEnv(v_d=_episode_speed(rng), image_size=image_size, with_depth=actor is None)
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        expert.reset(info["world"])
+        by_expert = actor is None or rng.random() < beta
+        std, noise = rng.uniform(*NOISE_STD) if actor is None else 0.0, np.zeros(3)
+        done = False
+        while not done and len(out["action"]) < n_steps:
+            a_exp = expert.act(obs, info)
+            out["state"].append(obs["state"])
+            out["action"].append(a_exp)
+            if actor is None:
+                out["image"].append(obs["image"])
+                out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
+                noise = NOISE_RHO * noise + np.sqrt(1 - NOISE_RHO**2) * rng.normal(0, std, 3)
+                act = np.clip(a_exp + noise, -1, 1)
+            else:
+                feat = encode_batch(encoder, obs["image"][None], obs["state"][None])
+                out["feature"].append(feat[0])
+                if by_expert:
+                    act = a_exp
+                else:
+                    with th.no_grad():
+                        act = actor(th.as_tensor(feat)).numpy()[0]
+            obs, _, terminated, truncated, info = env.step(act)
+            done = terminated or truncated
+        stats["episodes"] += 1
+        stats["successes"] += int(done and not terminated)
+        env.close()
+    arrays = {k: np.asarray(v) for k, v in out.items() if v}
+    arrays["stats"] = np.array([stats["episodes"], stats["successes"]])
+    return arrays
+
+
+def collect_parallel(n_steps: int, workers: int, seed: int, **kwargs) -> dict[str, np.ndarray]:  # noqa: ANN003
+    """`collect` split over worker processes; arrays concatenated, stats summed."""
+    per = [n_steps // workers + (i < n_steps % workers) for i in range(workers)]
+    with ProcessPoolExecutor(workers) as pool:
+        parts = list(
+            pool.map(
+                _collect_kw,
+                [dict(kwargs, seed=seed * 100 + i, n_steps=n) for i, n in enumerate(per)],
+            )
+        )
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "stats"}
+    out["stats"] = np.sum([p["stats"] for p in parts], axis=0)
+    return out
+
+
+def _collect_kw(kwargs: dict) -> dict[str, np.ndarray]:
+    return collect(**kwargs)
+
+
+class Actor(th.nn.Module):
+    """SAC's actor as SB3 builds it (latent_pi -> mu, tanh): the module BC trains."""
+
+    def __init__(self, sb3_actor: th.nn.Module) -> None:
+        super().__init__()
+        self.latent_pi, self.mu = sb3_actor.latent_pi, sb3_actor.mu
+
+    def forward(self, features: th.Tensor) -> th.Tensor:
+        return th.tanh(self.mu(self.latent_pi(features)))
+
+
+def fit_actor(
+    actor: Actor, features: np.ndarray, actions: np.ndarray, epochs: int = BC_EPOCHS, seed: int = 0
+) -> list[float]:
+    """MSE regression of the squashed mean on the expert's actions; returns the epoch losses."""
+    th.manual_seed(seed)
+    x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
+    opt = th.optim.Adam(actor.parameters(), lr=BC_LR)
+    gen = th.Generator().manual_seed(seed)
+    losses = []
+    for _ in range(epochs):
+        order = th.randperm(len(x), generator=gen)
+        total = 0.0
+        for k in range(0, len(x), BC_BATCH):
+            idx = order[k : k + BC_BATCH]
+            loss = th.nn.functional.mse_loss(actor(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        losses.append(total / len(x))
+    return losses
+
+
+def warm_start(
+    profile: str | Profile,
+    out_dir: str | Path,
+    demo_steps: int = 30_000,
+    dagger_rounds: int = 3,
+    dagger_steps: int = 15_000,
+    beta: float = 0.3,
+    workers: int = 2,
+    log=print,  # noqa: ANN001
+) -> dict:
+    """The whole route (module docstring); writes encoder.pt, the SAC feature model and the
+    pixel policy (policy.zip) to out_dir, and warm_start.json with every round's numbers."""
+    from stable_baselines3 import SAC
+
+    from mavca.policy import save_depth_encoder
+    from mavca.pretrain import fit_depth_encoder
+    from mavca.train import _SpacesEnv, export_pixel_policy
+    from mavca.vecenv import encode_batch
+
+    prof = load_profile(profile)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pre = prof.pretrain
+    size, grid = tuple(prof.env.image_size), tuple(pre.grid)
+    report: dict = {"rounds": []}
+    t0 = time.time()
+
+    demos = collect_parallel(
+        demo_steps, workers, prof.seed, image_size=size, grid=grid, depth_max=pre.depth_max
+    )
+    report["demos"] = {
+        "steps": len(demos["action"]),
+        "episodes": int(demos["stats"][0]),
+        "successes": int(demos["stats"][1]),
+        "seconds": time.time() - t0,
+    }
+    log(f"[warm] demos: {report['demos']}")
+    encoder, enc_report = fit_depth_encoder(demos["image"], demos["target"], prof)
+    encoder_path = out / "encoder.pt"
+    save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
+    report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
+    log(f"[warm] encoder: {report['encoder']}")
+
+    features = [encode_batch(encoder, demos["image"], demos["state"])]
+    actions = [demos["action"]]
+    del demos
+    n_feat = features[0].shape[1]
+    feat_space = spaces.Box(-np.inf, np.inf, (n_feat,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    model = SAC(
+        "MlpPolicy",
+        _SpacesEnv(feat_space, act_space),
+        seed=prof.seed,
+        device="cpu",
+        policy_kwargs={"net_arch": list(prof.policy.net_arch)},
+        buffer_size=1,
+    )
+    actor = Actor(model.policy.actor)
+    for r in range(dagger_rounds + 1):
+        losses = fit_actor(actor, np.concatenate(features), np.concatenate(actions), seed=r)
+        row = {"round": r, "samples": int(sum(len(a) for a in actions)), "bc_loss": losses[-1]}
+        if r < dagger_rounds:
+            actor_path = out / "actor.jit"
+            th.jit.save(th.jit.trace(actor.eval(), th.zeros(1, n_feat)), str(actor_path))
+            fresh = collect_parallel(
+                dagger_steps,
+                workers,
+                prof.seed + 1 + r,
+                image_size=size,
+                grid=grid,
+                depth_max=pre.depth_max,
+                actor_path=str(actor_path),
+                encoder_path=str(encoder_path),
+                beta=beta,
+            )
+            features.append(fresh["feature"])
+            actions.append(fresh["action"])
+            row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
+        row["seconds"] = time.time() - t0
+        report["rounds"].append(row)
+        log(f"[warm] round {row}")
+
+    with th.no_grad():  # a narrow policy std, so that SAC's stochastic actions stay near it
+        model.policy.actor.log_std.weight.zero_()
+        model.policy.actor.log_std.bias.fill_(-2.0)
+    obs_space = TeleopEnv(image_size=size).observation_space
+    pixel = export_pixel_policy(model, encoder, obs_space, prof)
+    pixel.save(out / "policy.zip")
+    report["seconds"] = time.time() - t0
+    (out / "warm_start.json").write_text(json.dumps(report, indent=1, default=float))
+    return report
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profile", default="cpu")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--demo-steps", type=int, default=30_000)
+    parser.add_argument("--dagger-rounds", type=int, default=3)
+    parser.add_argument("--dagger-steps", type=int, default=15_000)
+    args = parser.parse_args()
+    warm_start(args.profile, args.out, args.demo_steps, args.dagger_rounds, args.dagger_steps)

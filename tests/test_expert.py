@@ -1,0 +1,67 @@
+"""The privileged expert: its plan on scenes with a known answer, and flights that succeed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mavca import paper
+from mavca.envs import TeleopEnv
+from mavca.expert import Expert, Plan
+from mavca.worlds import scenes
+from mavca.worlds.primitives import Primitive, World
+
+X_MAX = 40.0
+
+
+def _gap_world(gap_y: float) -> World:
+    """A short corridor with one full-height wall at x = 15 and a 3 m gap centred at gap_y."""
+    shell = scenes.corridor_shell(*scenes.EMPTY_MATERIALS)
+    w, z = scenes.CORRIDOR_HALF_WIDTH, (paper.FLOOR_Z + scenes.CEILING_Z) / 2
+    h = paper.CORRIDOR_HEIGHT / 2
+    g0, g1 = gap_y - 1.5, gap_y + 1.5
+    wall = (
+        Primitive("box", (15.0, (-w + g0) / 2, z), (0.2, (g0 + w) / 2, h)),
+        Primitive("box", (15.0, (g1 + w) / 2, z), (0.2, (w - g1) / 2, h)),
+    )
+    return World("gap", tuple(shell) + wall, scenes.CORRIDOR_BOUNDS, X_MAX)
+
+
+def test_plan_goes_through_the_gap_and_back_to_the_line():
+    plan = Plan(_gap_world(4.0))
+    at_wall = plan.ahead(np.zeros(3), 15.0)
+    assert abs(at_wall[1] - 4.0) <= 1.0 and abs(at_wall[2]) <= 1.0
+    end = plan.ahead(np.zeros(3), X_MAX - 0.5)
+    assert abs(end[1]) <= 0.5 and abs(end[2]) <= 0.5  # the line is cheaper: it comes back
+    assert np.isinf(plan.cost_to_go[plan.index(np.array([15.0, 0.0, 0.0]))])  # the wall
+
+
+def _fly(world: World, v_d: float, seed: int) -> dict:
+    env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
+    obs, info = env.reset(seed=seed)
+    expert, path, done = Expert(), [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+        path.append(info["position"])
+        done = terminated or truncated
+    env.close()
+    return {
+        "collision": info["collision"],
+        "deviation": info["deviation_exceeded"],
+        "path": np.array(path),
+    }
+
+
+def test_expert_flies_through_the_gap_at_every_speed():
+    world = _gap_world(-4.0)
+    for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):
+        run = _fly(world, v_d, seed)
+        assert not run["collision"] and not run["deviation"], v_d
+        near = run["path"][np.argmin(np.abs(run["path"][:, 0] - 15.0))]
+        assert abs(near[1] + 4.0) < 1.5
+
+
+def test_expert_needs_the_world():
+    import pytest
+
+    with pytest.raises(ValueError, match="world"):
+        Expert().act({}, {"position": np.zeros(3)})

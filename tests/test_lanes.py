@@ -1,0 +1,129 @@
+"""Free lanes (known answers), corridors with none, barriers, probes and the 3-D passage."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from mavca import metrics, paper
+from mavca.worlds import barriers, make_world, scenes
+from mavca.worlds.lanes import LANE_SPACING, free_lanes, lane_grid
+from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.probes import PROBES, probe_world
+
+CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
+R = paper.MAV_RADIUS
+
+
+def _corridor_with(*prims: Primitive) -> World:
+    shell = scenes.corridor_shell(*scenes.EMPTY_MATERIALS)
+    return World("t", tuple(shell) + prims, scenes.CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR)
+
+
+def test_lane_grid_spans_the_cross_section_minus_the_radius():
+    ys, zs = lane_grid(make_world("empty"))
+    assert len(ys) == math.floor((paper.CORRIDOR_WIDTH - 2 * R) / LANE_SPACING) + 1 == 39
+    assert len(zs) == math.floor((paper.CORRIDOR_HEIGHT - 2 * R) / LANE_SPACING) + 1 == 24
+    assert ys.min() >= -paper.CORRIDOR_WIDTH / 2 + R and zs.max() <= scenes.CEILING_Z - R
+    assert np.allclose(np.diff(ys), LANE_SPACING) and np.isclose(ys.mean(), 0.0)
+
+
+def test_empty_corridor_has_every_lane_free():
+    _, _, free = free_lanes(make_world("empty"))
+    assert free.all()  # walls, floor and ceiling are structure, and the radius keeps lanes off
+
+
+def test_a_wall_with_a_gap_leaves_exactly_the_lanes_through_the_gap():
+    wall = [
+        Primitive("box", (50.0, -4.5, 3.0), (0.1, 3.5, 5.0)),  # y in [-8, -1]
+        Primitive("box", (50.0, 5.0, 3.0), (0.1, 3.0, 5.0)),  # y in [2, 8]
+    ]
+    ys, zs, free = free_lanes(_corridor_with(*wall))
+    expected = (ys > -1.0 + R) & (ys < 2.0 - R)
+    assert np.array_equal(free, np.repeat(expected[:, None], len(zs), axis=1))
+
+
+def test_a_sphere_blocks_a_disk_and_a_rolled_box_its_true_shadow():
+    ys, zs, free = free_lanes(_corridor_with(Primitive("sphere", (30.0, 0.0, 0.0), (1.0,))))
+    gy, gz = np.meshgrid(ys, zs, indexing="ij")
+    assert np.array_equal(~free, np.hypot(gy, gz) <= 1.0 + R)
+    # a thin plate rolled 45 deg about x: its yz shadow is a diamond-like band, not its AABB
+    plate = Primitive("box", (30.0, 0.0, 2.0), (0.1, 3.0, 0.05), (math.pi / 4, 0.0, 0.0))
+    ys, zs, free = free_lanes(_corridor_with(plate))
+    lo, hi = plate.aabb()
+    corner = (np.argmin(np.abs(ys - (hi[1] - 0.1))), np.argmin(np.abs(zs - (lo[2] + 0.1))))
+    assert free[corner]  # inside the bounding box, off the plate
+    centre = (np.argmin(np.abs(ys)), np.argmin(np.abs(zs - 2.0)))
+    assert not free[centre]
+
+
+def test_objects_beyond_x_max_block_nothing():
+    _, _, free = free_lanes(_corridor_with(Primitive("box", (186.0, 0.0, 3.0), (1.0, 8.0, 5.0))))
+    assert free.all()
+
+
+@pytest.mark.parametrize("name", CORRIDORS)
+def test_evaluation_corridors_have_no_free_lane(name):
+    _, _, free = free_lanes(make_world(name))
+    assert not free.any()
+
+
+def test_no_lane_is_free_in_more_than_a_tenth_of_training_corridors():
+    rng = np.random.default_rng(0)
+    counts = None
+    for _ in range(100):
+        _, _, free = free_lanes(make_world("train", rng))
+        counts = free.astype(int) if counts is None else counts + free
+    assert counts.max() <= 10
+
+
+def _passable(world: World) -> bool:
+    """3-D: the start connects to the plane x = x_max through cells the MAV fits in."""
+    axes = metrics.dod_grid(world)
+    labels, _ = ndimage.label(~metrics.blocked_mask(world, axes))
+    start = metrics._node_index(axes, (0.0, 0.0, 0.0))
+    goal_plane = labels[np.argmin(np.abs(axes[0] - world.x_max))]
+    return labels[start] > 0 and labels[start] in goal_plane
+
+
+@pytest.mark.parametrize("name", CORRIDORS)
+def test_evaluation_corridors_stay_passable_in_3d(name):
+    assert _passable(make_world(name))
+
+
+def test_training_corridors_stay_passable_in_3d():
+    rng = np.random.default_rng(1)
+    assert all(_passable(make_world("train", rng)) for _ in range(5))
+
+
+def test_barriers_close_most_of_the_section_and_leave_an_opening():
+    rng = np.random.default_rng(3)
+    walls = (barriers.TRAIN_KINDS["wall"], barriers.HELDOUT_KINDS["wall"])
+    for kind in barriers.ALL_KINDS:
+        prims = barriers.build_barrier(kind, 50.0, rng, "concrete")
+        ys, zs, free = free_lanes(_corridor_with(*prims))
+        assert 0.02 < free.mean() < 0.95, kind  # blocks a lot, not everything
+        _, n = ndimage.label(free)
+        assert n == 1 if kind in walls else n >= 1, kind  # a wall leaves exactly one gap
+    with pytest.raises(ValueError, match="partition_wall"):
+        barriers.build_barrier("drawbridge", 50.0, rng, "concrete")
+
+
+def test_corridors_hold_barriers_of_their_catalog():
+    train_kinds, held_out = set(barriers.TRAIN_KINDS.values()), set(barriers.HELDOUT_KINDS.values())
+    assert set(make_world("TL1").meta["barriers"]) <= train_kinds
+    assert set(make_world("TU1").meta["barriers"]) <= held_out
+    assert make_world("TL1").meta["barriers"].count("partition_wall") >= 2
+
+
+@pytest.mark.parametrize("name", PROBES)
+def test_probes_are_passable_and_block_the_line(name):
+    world = probe_world(name)
+    assert _passable(world)
+    _, d_opt = metrics.optimal_path(world)
+    assert d_opt > 0.05  # the requested line itself is blocked somewhere
+    with pytest.raises(ValueError, match="slalom"):
+        probe_world("maze")
