@@ -19,7 +19,7 @@ Why in-memory meshes, and how they are handed to pybullet (3.2.7):
   textures are loaded once and reused, and the client is reset (textures reloaded) only when
   the shapes left behind exceed `MAX_RETIRED_VERTICES`, once every ~20 training corridors.
 
-Camera conventions (SPEC §3): the camera sits at the MAV centre and looks along body x with
+Camera conventions: the camera sits at the MAV centre and looks along body x with
 body z up, so it tilts with roll and pitch; `body_fixed=False` keeps only the yaw (a level
 gimbal). `fov_deg` is the horizontal field of view; pixels are square. Depth is metres along
 the optical axis (z-depth), `far` where a ray hits nothing.
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pybullet
@@ -249,63 +250,169 @@ def _rotations(rpy: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=4096)
-def _round_mesh(
-    kind: str, size: tuple[float, ...], tile: float, facet_m: float
-) -> tuple[np.ndarray, ...]:
-    """A cylinder or sphere mesh in its own frame, outward-wound (shapes repeat across worlds)."""
-    if kind == "cylinder":
-        v, n, uv, t = _cylinder_mesh(size[0], size[1], tile, facet_m)
-    else:
-        v, n, uv, t = _sphere_mesh(size[0], tile, facet_m)
+def _sphere_local(radius: float, tile: float, facet_m: float) -> tuple[np.ndarray, ...]:
+    """A sphere mesh in its own frame, outward-wound (cached: sizes repeat across worlds)."""
+    v, n, uv, t = _sphere_mesh(radius, tile, facet_m)
     return v, n, uv, _orient_outward(v, n, t)
 
 
-def world_chunks(
-    prims: tuple[Primitive, ...], facet_m: float, chunk_m: float = CHUNK_M
-) -> list[tuple[str, tuple[np.ndarray, ...], np.ndarray, np.ndarray]]:
-    """The meshes of a world, one per (material, chunk_m cell), in sorted (material, cell) order:
-    [(material, (verts, normals, uvs, tris), aabb lo, aabb hi)], each the same mesh as
-    `chunk_mesh` of the cell's primitives (round shapes first, then boxes), built for all
-    primitives at once."""
+def _cylinders_local(
+    radius: np.ndarray, half_height: np.ndarray, tile: np.ndarray, n: int
+) -> tuple[np.ndarray, ...]:
+    """B cylinders of n facets in their own frames, as `_cylinder_mesh` builds them, at once:
+    vertices (B, V, 3), normals (V, 3), uvs (B, V, 2) and the triangles they share (T, 3),
+    outward-wound (or None if the winding differs between them)."""
+    theta = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    ring = np.stack([np.cos(theta), np.sin(theta), np.zeros(n + 1)], axis=1)
+    r, h = radius[:, None, None], half_height[:, None, None]
+    ru, rv = _repeats(2 * np.pi * radius, tile), _repeats(2 * half_height, tile)
+    rd = _repeats(2 * radius, tile)
+    b, k = len(radius), np.arange(n)
+    up = np.array([0.0, 0.0, 1.0])
+    side_v = np.concatenate([ring * r - up * h, ring * r + up * h], axis=1)
+    u = theta / (2 * np.pi) * ru[:, None]
+    side_uv = np.concatenate(
+        [
+            np.stack([u, np.zeros((b, n + 1))], -1),
+            np.stack([u, np.repeat(rv[:, None], n + 1, 1)], -1),
+        ],
+        axis=1,
+    )
+    top = k + n + 1
+    tris = [np.concatenate([np.stack([k, k + 1, top + 1], 1), np.stack([k, top + 1, top], 1)])]
+    verts, normals, uvs = [side_v], [np.concatenate([ring, ring])], [side_uv]
+    offset = 2 * n + 2
+    for sign in (-1.0, 1.0):  # caps: a fan around the centre
+        cap_v = np.concatenate([np.zeros((b, 1, 3)), ring[None, :n] * r], axis=1)
+        cap_v[:, :, 2] = sign * h[:, :, 0]
+        verts.append(cap_v)
+        normals.append(np.tile([0.0, 0.0, sign], (n + 1, 1)))
+        uvs.append((cap_v[:, :, :2] / r + 1.0) / 2.0 * rd[:, None, None])
+        tris.append(np.stack([np.zeros(n, int), 1 + k, 1 + (k + 1) % n], 1) + offset)
+        offset += n + 1
+    v, nrm, uv = np.concatenate(verts, 1), np.concatenate(normals), np.concatenate(uvs, 1)
+    return v, nrm, uv, _orient_outward_shared(v, nrm, np.concatenate(tris))
+
+
+def _orient_outward_shared(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarray | None:
+    """`_orient_outward` of B meshes (B, V, 3) that share normals and triangles: their common
+    result, or None when it differs between them."""
+    a, b, c = v[:, tris[:, 0]], v[:, tris[:, 1]], v[:, tris[:, 2]]
+    face = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(face, axis=2)
+    keep = area2 > 1e-12 * np.maximum(1.0, area2.max(axis=1, initial=0.0))[:, None]
+    agree = np.einsum("btj,tj->bt", face, n[tris].sum(axis=1)) >= 0.0
+    if (keep != keep[0]).any() or (agree != agree[0]).any():
+        return None
+    out = tris.copy()
+    out[~agree[0]] = out[~agree[0]][:, [0, 2, 1]]
+    return out[keep[0]]
+
+
+class Chunk(NamedTuple):
+    """One body of the scene: a material, its vertices [start, stop) in the WorldMesh arrays,
+    its triangles (indices from start) and the AABB of its primitives."""
+
+    material: str
+    start: int
+    stop: int
+    tris: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+class WorldMesh(NamedTuple):
+    """Every chunk mesh of a world, vertices of all chunks in chunk order."""
+
+    verts: np.ndarray
+    normals: np.ndarray
+    uvs: np.ndarray
+    chunks: list[Chunk]
+
+    def chunk_mesh(self, i: int) -> tuple[np.ndarray, ...]:
+        c = self.chunks[i]
+        sl = slice(c.start, c.stop)
+        return self.verts[sl], self.normals[sl], self.uvs[sl], c.tris
+
+
+def world_mesh(prims: tuple[Primitive, ...], facet_m: float, chunk_m: float = CHUNK_M) -> WorldMesh:
+    """The meshes of a world, one per (material, chunk_m cell), in sorted (material, cell)
+    order, each the same mesh as `chunk_mesh` of the cell's primitives (round shapes first,
+    then boxes), built for all primitives at once."""
     if not prims:
-        return []
+        return WorldMesh(np.empty((0, 3)), np.empty((0, 3)), np.empty((0, 2)), [])
     kinds = [q.kind for q in prims]
     pos = np.array([q.position for q in prims], dtype=float)
     rot = _rotations(np.array([q.rpy for q in prims], dtype=float))
     tiles = {m: _texture_tile(m) for m in {q.material for q in prims}}
+    tile = np.array([tiles[q.material] for q in prims])
     half = np.array([(q.size * 3)[:3] if q.kind == "sphere" else
                      (q.size[0], q.size[0], q.size[1]) if q.kind == "cylinder" else q.size
                      for q in prims], dtype=float)  # fmt: skip
     ext = np.einsum("nij,nj->ni", np.abs(rot), half)
-    ext[[k == "sphere" for k in kinds]] = half[[k == "sphere" for k in kinds]]
+    spheres = np.array([k == "sphere" for k in kinds])
+    ext[spheres] = half[spheres]
     lo, hi = pos - ext, pos + ext
-    is_box = np.array([k == "box" for k in kinds])
-    boxes = np.flatnonzero(is_box)
+
+    meshes: dict[int, tuple[np.ndarray, ...]] = {}  # round primitive -> its inertial mesh
+    for i in np.flatnonzero(spheres):
+        v, n, uv, t = _sphere_local(prims[i].size[0], tile[i], facet_m)
+        meshes[i] = (v @ rot[i].T + pos[i], n @ rot[i].T, uv, t)
+    cylinders = np.flatnonzero([k == "cylinder" for k in kinds])
+    facets = np.array([_facets(half[i, 0], facet_m) for i in cylinders], dtype=int)
+    for n_facets in np.unique(facets):
+        group = cylinders[facets == n_facets]
+        v, n, uv, t = _cylinders_local(half[group, 0], half[group, 2], tile[group], n_facets)
+        v = np.einsum("bij,bvj->bvi", rot[group], v) + pos[group][:, None]
+        n = np.einsum("bij,vj->bvi", rot[group], n)
+        for j, i in enumerate(group):
+            if t is None:  # windings differ between the group's cylinders: one by one
+                meshes[i] = primitive_mesh(prims[i], tile[i], facet_m)
+            else:
+                meshes[i] = (v[j], n[j], uv[j], t)
+
+    boxes = np.flatnonzero([k == "box" for k in kinds])
     box_at = np.full(len(prims), -1)
     box_at[boxes] = np.arange(len(boxes))
     if len(boxes):
-        box_tile = np.array([tiles[prims[i].material] for i in boxes])[:, None]
-        bv, bn, buv, _ = _boxes_mesh(half[boxes], rot[boxes], pos[boxes], box_tile)
+        bv, bn, buv, _ = _boxes_mesh(half[boxes], rot[boxes], pos[boxes], tile[boxes, None])
         bv, bn, buv = bv.reshape(-1, 24, 3), bn.reshape(-1, 24, 3), buv.reshape(-1, 24, 2)
+    box_tris = _BOX[4]
+
     cells = np.floor(pos[:, :2] / chunk_m).astype(int)
-    chunks: dict[tuple[str, int, int], list[int]] = {}
+    members: dict[tuple[str, int, int], list[int]] = {}
     for i, q in enumerate(prims):
-        chunks.setdefault((q.material, int(cells[i, 0]), int(cells[i, 1])), []).append(i)
-    out = []
-    for (material, _, _), members in sorted(chunks.items()):
-        parts = []
-        for i in members:
-            if not is_box[i]:
-                q = prims[i]
-                v, n, uv, t = _round_mesh(q.kind, q.size, tiles[material], facet_m)
-                parts.append((v @ rot[i].T + pos[i], n @ rot[i].T, uv, t))
-        in_chunk = box_at[[i for i in members if is_box[i]]]
+        members.setdefault((q.material, int(cells[i, 0]), int(cells[i, 1])), []).append(i)
+    parts_v, parts_n, parts_uv, chunks = [], [], [], []
+    start = 0
+    for (material, _, _), idx in sorted(members.items()):
+        tris, size = [], 0
+        for i in idx:
+            if i in meshes:
+                v, n, uv, t = meshes[i]
+                parts_v.append(v)
+                parts_n.append(n)
+                parts_uv.append(uv)
+                tris.append(t + size)
+                size += len(v)
+        in_chunk = box_at[[i for i in idx if box_at[i] >= 0]]
         if len(in_chunk):
-            faces = _BOX[4][None] + 24 * np.arange(len(in_chunk))[:, None, None]
-            parts.append((bv[in_chunk].reshape(-1, 3), bn[in_chunk].reshape(-1, 3),
-                          buv[in_chunk].reshape(-1, 2), faces.reshape(-1, 3)))  # fmt: skip
-        out.append((material, _concat(parts), lo[members].min(axis=0), hi[members].max(axis=0)))
-    return out
+            parts_v.append(bv[in_chunk].reshape(-1, 3))
+            parts_n.append(bn[in_chunk].reshape(-1, 3))
+            parts_uv.append(buv[in_chunk].reshape(-1, 2))
+            faces = box_tris[None] + 24 * np.arange(len(in_chunk))[:, None, None] + size
+            tris.append(faces.reshape(-1, 3))
+            size += 24 * len(in_chunk)
+        chunk_tris = np.concatenate(tris)
+        chunks.append(
+            Chunk(
+                material, start, start + size, chunk_tris, lo[idx].min(axis=0), hi[idx].max(axis=0)
+            )
+        )
+        start += size
+    return WorldMesh(
+        np.concatenate(parts_v), np.concatenate(parts_n), np.concatenate(parts_uv), chunks
+    )
 
 
 def _orient_outward(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -335,7 +442,7 @@ def obj_rounded(values: np.ndarray, decimals: int) -> np.ndarray:
 
 
 class _MeshLists:
-    """The lists handed to `createVisualShape`, one set per renderer, refilled for every mesh.
+    """The lists handed to `createVisualShape`, one set per renderer, refilled for every world.
 
     pybullet 3.2.7 never releases its references to them (see the module docstring); reusing
     the same list objects (rows and outer lists) keeps that from leaking memory.
@@ -345,33 +452,33 @@ class _MeshLists:
         self._rows: dict[str, list[list[float]]] = {"v": [], "n": [], "uv": []}
         self._outer: dict[str, list] = {"v": [], "n": [], "uv": [], "i": []}
 
-    def _fill(self, key: str, values: np.ndarray) -> list:
-        rows = self._rows[key]
-        while len(rows) < len(values):
-            rows.append([0.0] * values.shape[1])
-        for row, new in zip(rows, values.tolist(), strict=False):
-            row[:] = new
-        outer = self._outer[key]
-        outer[:] = rows[: len(values)]
-        return outer
+    def load(self, mesh: WorldMesh) -> None:
+        """Fill the rows with a world's vertices, normals and UVs (rounded as the OBJ was)."""
+        for key, values, decimals in (
+            ("v", mesh.verts, 5),
+            ("n", mesh.normals, 4),
+            ("uv", mesh.uvs, 5),
+        ):
+            rows = self._rows[key]
+            while len(rows) < len(values):
+                rows.append([0.0] * values.shape[1])
+            for row, new in zip(rows, obj_rounded(values, decimals).tolist(), strict=False):
+                row[:] = new
 
-    def fill(
-        self, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray
-    ) -> dict[str, list]:
-        """createVisualShape's keyword arguments for a mesh (values rounded as the OBJ was)."""
-        if len(verts) > MAX_MESH_VERTICES or tris.size > MAX_MESH_INDICES:
+    def kwargs(self, chunk: Chunk) -> dict[str, list]:
+        """createVisualShape's keyword arguments for one chunk of the loaded world."""
+        if chunk.stop - chunk.start > MAX_MESH_VERTICES or chunk.tris.size > MAX_MESH_INDICES:
             raise ValueError(
-                f"a mesh of {len(verts)} vertices / {tris.size} indices exceeds pybullet's "
-                f"{MAX_MESH_VERTICES} / {MAX_MESH_INDICES}; use a smaller CHUNK_M"
+                f"a mesh of {chunk.stop - chunk.start} vertices / {chunk.tris.size} indices "
+                f"exceeds pybullet's {MAX_MESH_VERTICES} / {MAX_MESH_INDICES}; lower CHUNK_M"
             )
-        indices = self._outer["i"]
-        indices[:] = tris.ravel().tolist()
-        return {
-            "vertices": self._fill("v", obj_rounded(verts, 5)),
-            "normals": self._fill("n", obj_rounded(normals, 4)),
-            "uvs": self._fill("uv", obj_rounded(uvs, 5)),
-            "indices": indices,
-        }
+        out = {}
+        for key, name in (("v", "vertices"), ("n", "normals"), ("uv", "uvs")):
+            self._outer[key][:] = self._rows[key][chunk.start : chunk.stop]
+            out[name] = self._outer[key]
+        self._outer["i"][:] = chunk.tris.ravel().tolist()
+        out["indices"] = self._outer["i"]
+        return out
 
 
 def _texture_tile(material: str) -> float:
@@ -466,20 +573,22 @@ class Renderer:
         if world is self.world:
             return
         self._remove_world()
-        lo, hi = [], []
-        for material, mesh, box_lo, box_hi in world_chunks(
-            world.primitives, facet_width(self.image_size[1])
-        ):
-            texture = self._texture(material)
+        mesh = world_mesh(world.primitives, facet_width(self.image_size[1]))
+        self._lists.load(mesh)
+        for chunk in mesh.chunks:
+            texture = self._texture(chunk.material)
             color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
-            body = self._mesh_body(mesh, color)
+            shape = self._p.createVisualShape(
+                pybullet.GEOM_MESH, rgbaColor=color, **self._lists.kwargs(chunk)
+            )
+            body = self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
             if texture is not None:
                 self._p.changeVisualShape(body, -1, textureUniqueId=texture)
-            lo.append(box_lo)
-            hi.append(box_hi)
             self._bodies.append(body)
             self._colors.append(color)
-            self._vertices += len(mesh[0])
+        self._vertices = len(mesh.verts)
+        lo = [c.lo for c in mesh.chunks]
+        hi = [c.hi for c in mesh.chunks]
         if self._bodies:
             self._lo, self._hi = np.array(lo), np.array(hi)
         self._shown = np.ones(len(self._bodies), dtype=bool)
@@ -492,13 +601,6 @@ class Renderer:
             png = _texture_file(material)
             self._textures[material] = None if png is None else self._p.loadTexture(png)
         return self._textures[material]
-
-    def _mesh_body(self, mesh: tuple[np.ndarray, ...], color: list[float]) -> int:
-        """A static body showing a mesh, handed to pybullet in memory."""
-        shape = self._p.createVisualShape(
-            pybullet.GEOM_MESH, rgbaColor=color, **self._lists.fill(*mesh)
-        )
-        return self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
 
     def render(
         self, position: np.ndarray, rotation: np.ndarray, depth: bool = False

@@ -2,6 +2,7 @@
 
 import gc
 import hashlib
+import itertools
 import math
 from pathlib import Path
 
@@ -393,12 +394,15 @@ def test_frames_are_bit_identical_to_the_committed_reference():
     assert not differ, f"frames differ from the reference: {differ}"
 
 
-def test_world_chunks_are_the_chunk_meshes_of_their_cells():
+def test_world_mesh_holds_the_chunk_meshes_of_its_cells():
     """The world-at-once mesh builder gives each cell's chunk_mesh (as rounded for pybullet)."""
     data = dict(np.load(REFERENCE))
-    world = _world_from("TL1", data)
-    for facet_m in (render.facet_width(64), render.facet_width(256)):
-        chunks = render.world_chunks(world.primitives, facet_m)
+    for world, facet_m in itertools.product(
+        [_world_from(name, data) for name in REFERENCE_POSES],
+        (render.facet_width(64), render.facet_width(256)),
+    ):
+        mesh = render.world_mesh(world.primitives, facet_m)
+        chunks = [(c.material, mesh.chunk_mesh(i), c.lo, c.hi) for i, c in enumerate(mesh.chunks)]
         cells: dict[tuple, list[Primitive]] = {}
         for q in world.primitives:
             cells.setdefault((q.material, *np.floor(np.array(q.position[:2]) / 10.0)), []).append(q)
