@@ -117,7 +117,8 @@ def avcfff(
     k_push: float = paper.APF_K_PUSH,
     v_max_factor: float = paper.APF_V_MAX_FACTOR,
 ) -> np.ndarray:
-    """The cushion field v_avcfff(p, V) of SPEC §5 (reconstructed; eq. 9, second case).
+    """The cushion field v_avcfff(p, V) of eq. 9, second case, reconstructed: the paper cites
+    AVCFFF without giving it, and no public code exists.
 
     With w_j the cushion weight of voxel j (peripheral distance d_j, unit vector n_j voxel->MAV),
     n_bar = normalise(sum_j w_j n_j), w_bar = w(dist_min), v_nom the tracking law and

@@ -2,7 +2,7 @@
 
 The MAV is a sphere of radius `paper.MAV_RADIUS` [R]. Between two samples of its centre it
 sweeps a capsule, which is exactly the volume the sphere covers along a straight segment, so a
-fast MAV cannot tunnel through a thin object between samples (SPEC §4). Every primitive is an
+fast MAV cannot tunnel through a thin object between samples. Every primitive is an
 exact fcl shape (box, cylinder, sphere) and fcl's dynamic AABB tree is the broad phase.
 """
 

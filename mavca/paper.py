@@ -2,7 +2,9 @@
 
 The first block is what the paper states (Brilli et al., ICRA 2023; section and equation
 numbers are the paper's). The second block is what the paper leaves open: each value there is a
-reconstruction, listed with its reason in the README ("What the paper leaves open").
+reconstruction [R], its reason in the comment beside it and in the README ("What the paper
+leaves open"). The SAC hyperparameters the paper states (Sec. IV-A.3: Adam, batch 256, 10^6
+steps, MLPs 256-128-64, ResNet-34) live in the `paper` profile, mavca/profiles/paper.yaml.
 """
 
 from __future__ import annotations
@@ -34,11 +36,6 @@ K_P = 0.1
 K_V = 1.0
 K_A = 3.0
 DELTA_2 = 5.0  # keep-out radius [m]
-# SAC (Sec. IV-A.3)
-SAC_TOTAL_STEPS = 1_000_000
-SAC_BATCH_SIZE = 256
-MLP_LAYERS = (256, 128, 64)
-RESNET_FEATURES = 512
 
 # --- Reconstructed [R]: the paper does not state these -----------------------------------
 MAV_RADIUS = 0.3  # collision sphere of the MAV [m]
@@ -51,32 +48,29 @@ CAMERA_FAR = 60.0  # far clipping plane [m]
 CAMERA_BODY_FIXED = True  # camera tilts with the body (False: level gimbal)
 COLLISION_SUBSTEPS = 4  # capsule segments per control step for the swept-sphere test
 ATTITUDE_SUBSTEPS = 20  # substeps of R' = R[w]x per control period
-# APF-CATF: the AVCFFF cushion field (cited, not given, by the paper)
+# APF-CATF: the AVCFFF cushion field (cited, not given, by the paper; no public code exists).
+# Only obstacles within DELTA_2 shape the command: farther depth pixels only cost voxels.
 APF_DEPTH_MAX = 20.0  # depth pixels beyond this are dropped [m]
-APF_VOXEL = 0.25  # voxel size of V(t_i) [m]
+APF_VOXEL = 0.25  # voxel size of V(t_i), finer than the MAV radius [m]
 APF_DELTA_1 = 1.0  # inner radius of the cushion [m]
 APF_K_PUSH = 1.5  # push-out gain inside delta_1 [m/s]
 APF_V_MAX_FACTOR = 1.5  # |v_ref| <= factor * |v_d|
-# S-DOD optimal path (eq. 12)
-DOD_VOXEL = 0.5  # ground-truth grid resolution for Dijkstra [m]
-DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line)
+# S-DOD optimal path (eq. 12): the paper names an optimal path without its cost. Dijkstra on the
+# ground-truth grid (obstacles inflated by the MAV radius, 26-connected), p_r(t_0) to p_r(T_max).
+DOD_VOXEL = 0.5  # grid resolution: a 200 m corridor stays solvable once per scenario [m]
+DOD_LAMBDA = 10.0  # edge cost = length * (1 + lambda * distance to the line): stay near the line
 DOD_FLOOR = 0.01  # S-DOD uses max(d, floor) for d_opt and d_n; matters only where d_opt = 0 [m]
 DOD_RATIO_MAX = 1.0  # S-DOD ratio clipped here: the paper calls 1.0 its maximum (eq. 12)
-# Worlds (SPEC 4): generator parameters of the corridors and outdoor scenes
+# Worlds (Sec. IV-A gives the corridor's size only): generator parameters of the scenes
 WALL_THICKNESS = 0.5  # walls, floor and ceiling slabs, just outside the flyable region [m]
 PANEL_SIZE = 5.0  # slabs split into ~5 m panels: pybullet maps a texture once per box face [m]
-N_OBJECTS = (40, 70)  # objects per corridor, inclusive range (SPEC 4)
-OBJECT_SCALE = (0.7, 1.4)  # size scale of corridor objects (SPEC 4)
-LINE_FRACTION = 1.0 / 3.0  # at least this share of objects intersects the inflated line (SPEC 4)
+N_OBJECTS = (40, 70)  # objects per corridor, inclusive range: the line is blocked many times
+OBJECT_SCALE = (0.7, 1.4)  # size scale of corridor objects: varied sizes from one catalog
+LINE_FRACTION = 1.0 / 3.0  # at least this share of objects meets the line: avoidance is needed
 LINE_MARGIN = 1.0  # "intersects the line" = comes within this distance of a point (x, 0, 0) [m]
 START_CLEAR_X = 6.0  # no object closer than this to the start along x [m]
 CORRIDOR_OBJECTS_X_END = 185.0  # no corridor object beyond this x [m]
 PASSAGE_MIN = 2.0  # at every x a free gap in y at least this wide is left between objects [m]
-
-
-def x_max_for(world_kind: str) -> float:
-    """x_max of eq. 7 for a world kind ("corridor", "FP", "PG")."""
-    return {"corridor": X_MAX_CORRIDOR, "FP": X_MAX_FP, "PG": X_MAX_PG}[world_kind]
 
 
 def i_max_for(x_max: float, v_d: float) -> int:

@@ -1,4 +1,4 @@
-"""Worlds: geometry helpers, catalog, materials, scene rules (SPEC 4) and the scenario catalog."""
+"""Worlds: geometry helpers, catalog, materials, scene rules (Sec. IV-A) and the scenarios."""
 
 from __future__ import annotations
 

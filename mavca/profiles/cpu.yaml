@@ -1,4 +1,4 @@
-# cpu: learns on two CPU cores in at most two hours (SPEC.md section 7). Pixel SAC on CPU is bound
+# cpu: learns on two CPU cores in at most two hours (this reproduction's budget). Pixel SAC on CPU is bound
 # by the CNN's gradient steps, so the encoder is trained once by supervision (coarse depth from
 # the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features.
 name: cpu
