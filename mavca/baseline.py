@@ -22,6 +22,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from mavca import paper
+from mavca.camera import backproject
 
 _DENSE_VOXELS = 8_000_000  # voxelise's dense-array path up to this many cells (8 MB)
 
@@ -57,8 +58,6 @@ def depth_to_voxels(
 ) -> np.ndarray:
     """V(t_i): back-project a depth image into the inertial frame, drop pixels beyond
     `max_depth`, and voxelise. Returns the occupied voxel centres (M, 3)."""
-    from mavca.camera import backproject
-
     d = np.asarray(depth, dtype=np.float32)
     points = backproject(d, position, rotation, fov_deg, body_fixed=body_fixed, max_depth=max_depth)
     return voxelise(points, voxel)

@@ -8,22 +8,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
 
 from mavca import paper
+from mavca.envs import TeleopEnv
+from mavca.evaluation import load_trajectory, trajectory_path
 from mavca.plotting import draw_world_side, draw_world_topdown
-from mavca.worlds import Primitive, World, make_world
+from mavca.render import Renderer
+from mavca.worlds import SCENARIOS, Primitive, World, make_world
 from mavca.worlds.catalog import build_object
 from mavca.worlds.materials import texture_rgb
 
 
 def save(fig: Figure, path: str, dpi: int = 110) -> str:
     """Save a figure (PNG), creating its folder; returns the path."""
-    from pathlib import Path
-
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
@@ -33,8 +36,6 @@ def camera_views(
     scenarios: Sequence[str], image_size: tuple[int, int] = paper.IMAGE_SIZE, seed: int = 0
 ) -> Figure:
     """Fig. 3 analogue: for each scenario, the MAV camera at the start and a chase view."""
-    from mavca.envs import TeleopEnv
-
     n = len(scenarios)
     cols = 2
     fig, axes = plt.subplots(n, cols, figsize=(8.4, 2.4 * n), squeeze=False)
@@ -79,8 +80,6 @@ def side_maps(worlds: Sequence[World]) -> Figure:
 
 def catalog_gallery(types: Sequence[str], material: str = "wood", cols: int = 5) -> Figure:
     """Every object type of the catalog, built at scale 1 and rendered alone on a plain floor."""
-    from mavca.render import Renderer
-
     rows = math.ceil(len(types) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.0 * rows), squeeze=False)
     renderer = Renderer((180, 240))
@@ -117,8 +116,6 @@ def materials_gallery(names: Sequence[str], cols: int = 8) -> Figure:
 
 def scenario_summary(scenarios: Sequence[str]):
     """A table: objects, objects on the line, x_max and i_max per speed, for each scenario."""
-    import pandas as pd
-
     rows = []
     for name in scenarios:
         world = make_world(name)
@@ -153,8 +150,6 @@ def trajectories(
 
     A cross marks where a trial collided; the requested line is dashed.
     """
-    from mavca.evaluation import load_trajectory, trajectory_path
-
     world = make_world(scenario)
     x_hi = x_max if x_max is not None else world.x_max + 5.0
     fig, (top, side) = plt.subplots(
@@ -213,8 +208,6 @@ def _grouped_bars(ax, ours, paper_values, metric: str, scenarios: Sequence[str])
 
 def metric_bars(summary, paper_table, metric: str = "SR", speeds=paper.EVAL_SPEEDS) -> Figure:
     """One panel per speed: a metric per scenario for both methods, the paper's as black ticks."""
-    from mavca.worlds import SCENARIOS
-
     fig, axes = plt.subplots(len(speeds), 1, figsize=(10, 2.3 * len(speeds)), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, v in zip(axes, speeds, strict=True):

@@ -32,7 +32,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from mavca import paper
 from mavca.atomic import savez_atomic
-from mavca.worlds.primitives import World
+from mavca.worlds import SCENARIOS, World
 
 GROUP_KEYS = ("method", "scenario", "v_d")
 _CACHE_VERSION = 1
@@ -118,8 +118,6 @@ def summarize(trials: pd.DataFrame) -> pd.DataFrame:
 
 def _table_order(df: pd.DataFrame) -> pd.DataFrame:
     """Sort rows as Table I: by method, speed, then scenario in `mavca.SCENARIOS` order."""
-    from mavca.worlds import SCENARIOS
-
     rank = {name: i for i, name in enumerate(SCENARIOS)}
     key = df["scenario"].map(lambda s: rank.get(s, len(rank)))
     order = np.lexsort((df["scenario"].astype(str), key, df["v_d"], df["method"].astype(str)))
