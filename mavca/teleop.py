@@ -1,7 +1,8 @@
 """Live teleoperation: you steer with the keyboard, the assistant (SAC or APF-CATF) flies it.
 
     python -m mavca.teleop --method sac|apf --scenario TL1 [--speed 2.0] [--seed 0]
-        [--policy PATH] [--video session.mp4] [--script FILE] [--max-seconds S]
+        [--policy PATH] [--video session.mp4] [--gif session.gif] [--script FILE]
+        [--max-seconds S]
 
 This is the paper's setting: the operator only sends a velocity command, and the assistant
 follows it while it avoids what is in the way. A pygame window shows the MAV camera, a chase
@@ -241,11 +242,13 @@ def run_session(
     image_size: tuple[int, int] | None = None,
     max_seconds: float | None = None,
     controller: Any = None,
+    gif_path: str | Path | None = None,
 ) -> Summary:
     """One teleoperation session; returns its Summary (also printed as one line).
 
     Without `script` the keyboard steers in real time; with it the session replays the script
-    headless, as fast as it can. `controller` replaces the method's (tests).
+    headless, as fast as it can. `video_path` / `gif_path` record it (MP4 / half-size GIF).
+    `controller` replaces the method's (tests).
     """
     scenario = evaluation.check_scenario(scenario)
     v_d = evaluation.check_speed(v_d)
@@ -259,7 +262,8 @@ def run_session(
     env = evaluation.make_env(method, scenario, v_d, size)
     composer = video.FrameComposer(env, method, f"{scenario}  teleop  seed {seed}")
     window = _Window(headless=events is not None)
-    writer = video.VideoWriter(video_path) if video_path is not None else None
+    recording = video_path is not None or gif_path is not None
+    writer = video.VideoWriter(video_path, gif_path) if recording else None
     steering = Steering(forward=v_d)
     pending = list(events or [])
     commands: list[np.ndarray] = []
@@ -319,7 +323,7 @@ def run_session(
         np.array(recorder.track.path),
         np.array(recorder.track.reference),
         np.array(commands).reshape(-1, 3),
-        str(video_path) if video_path is not None else None,
+        str(video_path or gif_path) if recording else None,
         writer.n_frames if writer is not None else 0,
     )
     print(summary.line(), flush=True)
@@ -349,6 +353,7 @@ def main(argv: list[str] | None = None) -> Summary:
         "--policy", default=None, help=f"SB3 model (default {video.DEFAULT_POLICY})"
     )
     parser.add_argument("--video", default=None, help="record the session as MP4")
+    parser.add_argument("--gif", default=None, help="record the session as a half-size GIF")
     parser.add_argument("--script", default=None, help="timed commands instead of the keyboard")
     parser.add_argument("--max-seconds", type=float, default=None)
     args = parser.parse_args(argv)
@@ -361,6 +366,7 @@ def main(argv: list[str] | None = None) -> Summary:
         args.video,
         args.policy,
         max_seconds=args.max_seconds,
+        gif_path=args.gif,
     )
 
 
