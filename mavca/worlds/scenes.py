@@ -48,6 +48,7 @@ FILLER_TRAIN, FILLER_HELDOUT = "column", "pipe_riser"  # floor-to-ceiling lane c
 FILLER_REACH = {"column": 0.5, "pipe_riser": 0.45}  # |y - lane| at most: still blocks it [m]
 FILLER_SCALE = (1.0, 1.4)
 FILL_TRIES = 60
+FILLER_RESERVE = 12  # catalog objects held back for after the fillers (40-70 in all)
 
 # Football pitch (FP)
 FP_BOUNDS = ((-10.0, -25.0, paper.FLOOR_Z), (100.0, 25.0, paper.FLOOR_Z + 10.0))
@@ -175,8 +176,15 @@ class Placed:
             material=self.material,
             n_parts=len(self.prims),
         )
-        d["on_line"] = line_distance(self.prims, x_max) <= paper.LINE_MARGIN
+        d["on_line"] = self.on_line(x_max)
         return d
+
+    def on_line(self, x_max: float) -> bool:
+        """Whether the object comes within LINE_MARGIN of the line (cached: layouts ask often)."""
+        cache = self.__dict__.setdefault("_on_line", {})  # frozen, but __dict__ is ours
+        if x_max not in cache:
+            cache[x_max] = line_distance(self.prims, x_max) <= paper.LINE_MARGIN
+        return cache[x_max]
 
 
 class Layout:
@@ -386,7 +394,9 @@ def corridor(
 
     Barriers (`mavca.worlds.barriers`, one per x-stratum, each with one opening) and catalog
     objects (a third on the line) are laid out first; then, while some straight lane along x
-    is still free (`mavca.worlds.lanes`), a floor-to-ceiling `filler` object is placed on it.
+    is still free (`mavca.worlds.lanes`), a floor-to-ceiling `filler` object is placed on it;
+    last, catalog objects are added up to the drawn count (barriers and fillers included), on
+    the line while fewer than a third of all objects are.
     Every object respects the 2-D passage rule and keeps out of the zone around each barrier,
     so a path past everything always exists (tested in 3-D on the metrics' grid).
     barrier_kinds maps each role of `barriers.ROLES` to a kind; default: the training kinds.
@@ -402,24 +412,25 @@ def corridor(
     rng = np.random.default_rng(seed)
     floor, walls, ceiling = (str(m) for m in rng.choice(materials_, size=3))
     n = int(rng.integers(n_objects[0], n_objects[1] + 1))
-    y = CORRIDOR_HALF_WIDTH
+    y, x_max = CORRIDOR_HALF_WIDTH, paper.X_MAX_CORRIDOR
     for _ in range(LAYOUT_TRIES):
         layout = Layout((paper.START_CLEAR_X, paper.CORRIDOR_OBJECTS_X_END), (-y, y))
         gates = _barriers(layout, rng, barrier_kinds, materials_)
-        n_regular = n - len(gates)
-        scatter(layout, rng, n_regular, object_types, materials_, layout.x_range, y,
-                paper.X_MAX_CORRIDOR)  # fmt: skip
-        n_placed = len(layout.items)
-        on_line = sum(it.record(paper.X_MAX_CORRIDOR)["on_line"] for it in gates + layout.items)
-        if n_placed < n_regular or on_line < math.ceil(n * paper.LINE_FRACTION):
+        n_regular = max(0, n - len(gates) - FILLER_RESERVE)
+        scatter(layout, rng, n_regular, object_types, materials_, layout.x_range, y, x_max)
+        if len(layout.items) < n_regular or not _close_lanes(layout, rng, filler, materials_):
             continue
-        if _close_lanes(layout, rng, filler, materials_):
+        n_fillers = len(layout.items) - n_regular
+        _top_up(layout, rng, n - len(gates), gates, object_types, materials_)
+        total = len(gates) + len(layout.items)
+        on_line = sum(it.on_line(x_max) for it in gates + layout.items)
+        if n <= total <= n_objects[1] and on_line >= math.ceil(total * paper.LINE_FRACTION):
             break
     else:
         raise RuntimeError(f"could not lay out corridor seed {seed} with no free lane")
     shell = corridor_shell(floor, walls, ceiling)
     meta = dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling)
-    meta.update(barriers=[g.type for g in gates], n_fillers=len(layout.items) - n_placed)
+    meta.update(barriers=[g.type for g in gates], n_fillers=n_fillers)
     return _world(
         name, shell, gates + layout.items, CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR, False, seed, meta
     )
@@ -453,6 +464,38 @@ def _barriers(
         gates.append(Placed(kind, x, 0.0, 0.0, 1.0, material, tuple(prims), lo_xy, hi_xy))
         layout.reserve(x - BARRIER_ZONE[0], x + BARRIER_ZONE[1])
     return gates
+
+
+def _top_up(
+    layout: Layout,
+    rng: np.random.Generator,
+    n: int,
+    gates: list[Placed],
+    types: Sequence[str],
+    materials_: Sequence[str],
+) -> None:
+    """Add catalog objects until the layout holds n: on the line while fewer than a third of
+    all objects (barriers included) are, anywhere otherwise."""
+    x_max, m, y = paper.X_MAX_CORRIDOR, paper.LINE_MARGIN, CORRIDOR_HALF_WIDTH
+    on_line = sum(it.on_line(x_max) for it in gates + layout.items)
+    for _ in range(PLACEMENT_TRIES):
+        if len(layout.items) >= n:
+            return
+        short = on_line < math.ceil((len(gates) + n) * paper.LINE_FRACTION)
+        y_range = (-m, m) if short else (-y, y)
+        item = place(
+            layout,
+            rng,
+            types,
+            None,
+            materials_,
+            layout.x_range,
+            y_range,
+            paper.OBJECT_SCALE,
+            x_max if short else None,
+        )
+        if item is not None:
+            on_line += item.on_line(x_max)
 
 
 def _close_lanes(
