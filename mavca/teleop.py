@@ -26,9 +26,9 @@ the file is a time in seconds and then either a velocity (`v_x` or `v_x v_y v_z`
     8.0       space
     12.0      quit
 
-A session ends on quit, a collision, |e_p| > 25 m, the end of the line, `--max-seconds`, or
-an exception in the policy; every end closes the window and the video cleanly and prints one
-summary line.
+A session ends on quit (or Ctrl-C), a collision, |e_p| > 25 m, the end of the line,
+`--max-seconds`, or an exception in the policy; every end closes the window and the video
+cleanly and prints one summary line.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from mavca import evaluation, paper, video
+from mavca import cli, evaluation, paper, video
 from mavca.envs import COMMAND_FORWARD_MAX, COMMAND_LATERAL_MAX, COMMAND_VERTICAL_MAX, check_command
 
 SPEED_STEP = 0.5  # m/s per W / S press
@@ -303,6 +304,8 @@ def run_session(
                 reason = video.ending(recorder.last_info, recorder.truncated).lower()
             except Quit as exc:
                 reason = str(exc)
+            except KeyboardInterrupt:
+                reason = "Ctrl-C"
             except PolicyError as exc:
                 reason = f"policy error ({exc})"
         ok = True
@@ -356,6 +359,7 @@ def main(argv: list[str] | None = None) -> Summary:
     parser.add_argument("--gif", default=None, help="record the session as a half-size GIF")
     parser.add_argument("--script", default=None, help="timed commands instead of the keyboard")
     parser.add_argument("--max-seconds", type=float, default=None)
+    cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     return run_session(
         args.method,
@@ -371,4 +375,4 @@ def main(argv: list[str] | None = None) -> Summary:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(cli.run(main, sys.argv[1:], "mavca.teleop"))

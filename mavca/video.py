@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from mavca import evaluation, paper
+from mavca import cli, evaluation, paper
 from mavca.atomic import atomic_path
 from mavca.camera import camera_intrinsics
 from mavca.plotting import outline
@@ -536,6 +537,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--gif", default=None, help="also write a GIF (half size)")
     parser.add_argument("--policy", default=None, help=f"SB3 model (default {DEFAULT_POLICY})")
     parser.add_argument("--max-steps", type=int, default=None, help="cut the trial short")
+    cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     summary = record_trial(
         args.method,
@@ -557,4 +559,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(cli.run(main, sys.argv[1:], "mavca.video"))
