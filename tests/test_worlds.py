@@ -14,7 +14,7 @@ from PIL import Image  # noqa: E402
 
 from mavca import paper  # noqa: E402
 from mavca.plotting import draw_world_side, draw_world_topdown, outline  # noqa: E402
-from mavca.worlds import catalog, materials, scenarios, scenes  # noqa: E402
+from mavca.worlds import barriers, catalog, materials, scenarios, scenes  # noqa: E402
 from mavca.worlds.primitives import Primitive, World  # noqa: E402
 from mavca.worlds.scenarios import ALL_SCENARIOS, SCENARIOS, check_world_scenario, make_world  # noqa: E402
 
@@ -197,8 +197,14 @@ def test_corridor_rules(name):
 
 @pytest.mark.parametrize("name", ("TL1", "TU3", "train0"))
 def test_corridor_leaves_a_2m_gap_at_every_x(name):
+    """Catalog objects keep a 2 m gap in y at every x (top-down). Barriers span the width on
+    purpose and leave their opening above, below or beside (tests/test_lanes.py: 3-D)."""
     w = train_world(0) if name == "train0" else make_world(name)
-    boxes = [scenes.footprint(prims) for _, prims in objects_of(w)]
+    boxes = [
+        scenes.footprint(prims)
+        for rec, prims in objects_of(w)
+        if rec["type"] not in barriers.ALL_KINDS
+    ]
     for x in np.arange(0.0, 190.0, 0.1):
         spans = sorted((lo[1], hi[1]) for lo, hi in boxes if lo[0] <= x <= hi[0])
         widest, cursor = 0.0, -8.0
@@ -244,9 +250,10 @@ def test_training_like_and_unlike_use_their_own_catalogs():
         types = {rec["type"] for rec, _ in objects_of(w)}
         mats = {p.material for p in w.primitives}
         if name.startswith("TL"):
-            assert types <= set(catalog.TRAIN_TYPES) and mats <= set(materials.TRAIN_MATERIALS)
+            assert types <= set(catalog.TRAIN_TYPES) | set(barriers.TRAIN_KINDS.values())
+            assert mats <= set(materials.TRAIN_MATERIALS)
         else:
-            assert types <= set(catalog.HELDOUT_TYPES)
+            assert types <= set(catalog.HELDOUT_TYPES) | set(barriers.HELDOUT_KINDS.values())
             assert mats <= set(materials.HELDOUT_MATERIALS)
     train = train_world(5)
     assert {p.material for p in train.primitives} <= set(materials.TRAIN_MATERIALS)

@@ -107,7 +107,7 @@ def glass_screen(frame: Frame, rng: np.random.Generator, material: str) -> list[
     for a, b in ((-w, g0), (g1, w)):
         edges = np.linspace(a, b, max(1, round((b - a) / 1.5)) + 1)
         prims.append(_box((x - t, a, z0), (x + t, b, z1), material, label))
-        prims += [_post(x, y, z0, z1, 0.07, material, label) for y in edges]
+        prims += [_post(x, y, z0, z1, 0.07, material, label) for y in edges if abs(y) < w - 0.1]
     prims.append(_box((x - 0.1, -w, zt), (x + 0.1, w, zt + 0.15), material, label))
     prims.append(_box((x - t, g0, zt + 0.15), (x + t, g1, z1), material, label))  # above the bay
     return prims
