@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import nbformat
+
 from mavca import cli
 from mavca.atomic import atomic_path, write_atomic
 from mavca.profiles import PROFILE_NAMES, check_profile_name, load_profile
@@ -285,6 +287,32 @@ def _execute(stage: str, params: dict, executed: Path) -> None:
             raise StageError(
                 f"stage {stage} failed: {err.ename}: {err.evalue} (the notebook: {_rel(failed)})"
             ) from err
+        strip_volatile(tmp)
+
+
+# What papermill and Jupyter record that changes on every run although the results do not.
+VOLATILE_PAPERMILL = ("start_time", "end_time", "duration", "input_path", "output_path")
+WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"  # progress bars: random ids, timings
+
+
+def strip_volatile(path: str | Path) -> None:
+    """Drop an executed notebook's run-specific metadata, in place: papermill's times,
+    durations and absolute paths, each cell's execution timestamps, and the progress-bar widgets
+    (their state and outputs); the injected-parameters cell gets a fixed id. Parameters, outputs
+    and execution counts stay, so a rerun whose results are unchanged writes the same bytes."""
+    nb = nbformat.read(str(path), as_version=4)
+    for key in VOLATILE_PAPERMILL:
+        nb.metadata.get("papermill", {}).pop(key, None)
+    nb.metadata.pop("widgets", None)
+    for cell in nb.cells:
+        if "injected-parameters" in cell.metadata.get("tags", []):
+            cell.id = "injected-parameters"  # papermill draws a new random id every run
+        cell.metadata.pop("execution", None)
+        for key in VOLATILE_PAPERMILL:
+            cell.metadata.get("papermill", {}).pop(key, None)
+        if "outputs" in cell:
+            cell.outputs = [o for o in cell.outputs if WIDGET_VIEW not in o.get("data", {})]
+    nbformat.write(nb, str(path))
 
 
 def resolve_out_root(out_root: str | Path) -> Path:
