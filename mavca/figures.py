@@ -73,6 +73,50 @@ def world_maps(worlds: Sequence[World]) -> Figure:
     return _map_column(worlds, draw_world_topdown, 2.2, title)
 
 
+def lane_maps(worlds: Sequence[World], cols: int = 5) -> Figure:
+    """For each world, every straight lane along x across the cross-section, coloured by the x
+    of the first obstacle on it; free lanes (flyable without looking) in red."""
+    from mavca.worlds.lanes import first_block_x
+
+    rows = math.ceil(len(worlds) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.4 * rows), squeeze=False)
+    fig.subplots_adjust(hspace=0.45)
+    vmax = max(w.x_max for w in worlds)
+    image = None
+    for ax, world in zip(axes.ravel(), worlds, strict=False):
+        ys, zs, first = first_block_x(world)
+        shown = np.ma.masked_invalid(first.T)
+        extent = (ys[0], ys[-1], zs[0], zs[-1])
+        image = ax.imshow(
+            shown,
+            origin="lower",
+            extent=extent,
+            cmap="viridis",
+            vmin=0,
+            vmax=vmax,
+            aspect="auto",
+        )
+        free = ~np.isfinite(first.T)
+        if free.any():
+            ax.imshow(
+                np.ma.masked_where(~free, free),
+                origin="lower",
+                extent=extent,
+                cmap="autumn",
+                aspect="auto",
+            )
+        ax.plot([0], [0], "w+", markersize=8)
+        ax.set_title(f"{world.name}: {int(free.sum())} free of {free.size}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(worlds) :]:
+        ax.set_axis_off()
+    if image is not None:
+        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="x of first obstacle [m]")
+    fig.supxlabel("y [m]", fontsize=8)
+    fig.supylabel("z [m]", fontsize=8)
+    return fig
+
+
 def side_maps(worlds: Sequence[World]) -> Figure:
     """Side views (x-z) of worlds."""
     return _map_column(worlds, draw_world_side, 1.6, lambda world: world.name)

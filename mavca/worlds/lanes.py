@@ -151,6 +151,7 @@ class LaneMap:
         self.ys, self.zs = lane_grid(world, spacing, radius)
         self.radius, self.x_max = radius, world.x_max
         self.blocked = np.zeros((len(self.ys), len(self.zs)), dtype=bool)
+        self.first_x = np.full(self.blocked.shape, np.inf)  # where each lane is first blocked
 
     def add(self, prims: list[Primitive] | tuple[Primitive, ...]) -> None:
         for prim in prims:
@@ -161,10 +162,21 @@ class LaneMap:
             if hit is not None:
                 rows, cols, mask = hit
                 self.blocked[rows, cols] |= mask
+                window = self.first_x[rows, cols]
+                window[mask] = np.minimum(window[mask], max(0.0, float(lo[0])))
 
     @property
     def free(self) -> np.ndarray:
         return ~self.blocked
+
+
+def first_block_x(
+    world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ys, zs, x): for each lane, the x [m] of the first obstacle that blocks it (inf: free)."""
+    lanes = LaneMap(world, spacing, radius)
+    lanes.add(obstacles(world))
+    return lanes.ys, lanes.zs, lanes.first_x
 
 
 def free_lanes(
