@@ -32,17 +32,6 @@ from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.profiles import Profile, load_profile
 
-DEMO_SPEEDS = (2.0, 3.5)  # v_d of demonstration episodes ~ U(lo, hi) [m/s]
-NOISE_STD = (0.0, 0.6)  # AR(1) perturbation std per episode ~ U(lo, hi) (action units)
-NOISE_RHO = 0.8
-BC_EPOCHS = 30
-BC_BATCH = 256
-BC_LR = 1e-3
-
-
-def _episode_speed(rng: np.random.Generator) -> float:
-    return float(rng.uniform(*DEMO_SPEEDS))
-
 
 def collect(
     seed: int,
@@ -50,6 +39,9 @@ def collect(
     image_size: tuple[int, int],
     grid: tuple[int, int],
     depth_max: float,
+    speeds: tuple[float, float],
+    noise_std: tuple[float, float] = (0.0, 0.0),
+    noise_rho: float = 0.0,
     actor_path: str | None = None,
     encoder_path: str | None = None,
     beta: float = 1.0,
@@ -58,7 +50,8 @@ def collect(
 
     Without an actor: the expert flies (noisy), and frames + depth targets are kept. With one:
     each episode is flown by the expert with probability beta, else by the actor on the
-    encoder's features (then only features are kept).
+    encoder's features (then only features are kept). v_d ~ U(speeds) per episode. Every step
+    is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC.
     """
     from mavca.policy import load_depth_encoder
     from mavca.pretrain import depth_targets
@@ -66,37 +59,58 @@ def collect(
 
     th.set_num_threads(1)
     rng = np.random.default_rng(seed)
-    actor = th.jit.load(actor_path) if actor_path else None
+    actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
     expert = Expert()
-    out: dict[str, list] = {"state": [], "action": [], "image": [], "target": [], "feature": []}
+    keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
+    out: dict[str, list] = {
+        k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
+    }
     stats = {"episodes": 0, "successes": 0}
     while len(out["action"]) < n_steps:
-        env = TeleopEnv(v_d=_episode_speed(rng), image_size=image_size, with_depth=actor is None)
+        env = TeleopEnv(
+            v_d=float(rng.uniform(*speeds)), image_size=image_size, with_depth=actor is None
+        )
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         expert.reset(info["world"])
         by_expert = actor is None or rng.random() < beta
-        std, noise = rng.uniform(*NOISE_STD) if actor is None else 0.0, np.zeros(3)
+        std, noise = rng.uniform(*noise_std) if actor is None else 0.0, np.zeros(3)
+        feat = (
+            None if actor is None else encode_batch(encoder, obs["image"][None], obs["state"][None])
+        )
         done = False
         while not done and len(out["action"]) < n_steps:
             a_exp = expert.act(obs, info)
-            out["state"].append(obs["state"])
-            out["action"].append(a_exp)
+            if actor is None:
+                noise = noise_rho * noise + np.sqrt(1 - noise_rho**2) * rng.normal(0, std, 3)
+                act = np.clip(a_exp + noise, -1, 1).astype(np.float32)
+            elif by_expert:
+                act = a_exp
+            else:
+                with th.no_grad():
+                    act = actor(th.as_tensor(feat)).numpy()[0]
+            next_obs, reward, terminated, truncated, info = env.step(act)
+            done = terminated or truncated
+            for key, value in (
+                ("state", obs["state"]),
+                ("action", a_exp),
+                ("executed", act),
+                ("reward", reward),
+                ("terminated", terminated),
+                ("truncated", truncated),
+                ("next_state", next_obs["state"]),
+            ):
+                out[key].append(value)
             if actor is None:
                 out["image"].append(obs["image"])
+                out["next_image"].append(next_obs["image"])
                 out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
-                noise = NOISE_RHO * noise + np.sqrt(1 - NOISE_RHO**2) * rng.normal(0, std, 3)
-                act = np.clip(a_exp + noise, -1, 1)
             else:
-                feat = encode_batch(encoder, obs["image"][None], obs["state"][None])
+                next_feat = encode_batch(encoder, next_obs["image"][None], next_obs["state"][None])
                 out["feature"].append(feat[0])
-                if by_expert:
-                    act = a_exp
-                else:
-                    with th.no_grad():
-                        act = actor(th.as_tensor(feat)).numpy()[0]
-            obs, _, terminated, truncated, info = env.step(act)
-            done = terminated or truncated
+                out["next_feature"].append(next_feat[0])
+                feat = next_feat
+            obs = next_obs
         stats["episodes"] += 1
         stats["successes"] += int(done and not terminated)
         env.close()
@@ -136,19 +150,25 @@ class Actor(th.nn.Module):
 
 
 def fit_actor(
-    actor: Actor, features: np.ndarray, actions: np.ndarray, epochs: int = BC_EPOCHS, seed: int = 0
+    actor: Actor,
+    features: np.ndarray,
+    actions: np.ndarray,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    seed: int = 0,
 ) -> list[float]:
     """MSE regression of the squashed mean on the expert's actions; returns the epoch losses."""
     th.manual_seed(seed)
     x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
-    opt = th.optim.Adam(actor.parameters(), lr=BC_LR)
+    opt = th.optim.Adam(actor.parameters(), lr=learning_rate)
     gen = th.Generator().manual_seed(seed)
     losses = []
     for _ in range(epochs):
         order = th.randperm(len(x), generator=gen)
         total = 0.0
-        for k in range(0, len(x), BC_BATCH):
-            idx = order[k : k + BC_BATCH]
+        for k in range(0, len(x), batch_size):
+            idx = order[k : k + batch_size]
             loss = th.nn.functional.mse_loss(actor(x[idx]), y[idx])
             opt.zero_grad()
             loss.backward()
@@ -158,35 +178,48 @@ def fit_actor(
     return losses
 
 
+TRANSITION_KEYS = ("obs", "next_obs", "executed", "reward", "terminated", "truncated")
+
+
 def warm_start(
     profile: str | Profile,
     out_dir: str | Path,
-    demo_steps: int = 30_000,
-    dagger_rounds: int = 3,
-    dagger_steps: int = 15_000,
-    beta: float = 0.3,
-    workers: int = 2,
     log=print,  # noqa: ANN001
 ) -> dict:
-    """The whole route (module docstring); writes encoder.pt, the SAC feature model and the
-    pixel policy (policy.zip) to out_dir, and warm_start.json with every round's numbers."""
+    """The whole route (module docstring), as the profile's `warm_start` section says. Writes to
+    out_dir: encoder.pt, warm_model.zip (SAC on features, actor fitted), warm_policy.zip (the
+    same as a pixel policy), transitions.npz (every step flown, for SAC's replay buffer) and
+    warm_start.json (every round's numbers)."""
     from stable_baselines3 import SAC
 
+    from mavca.atomic import write_atomic
     from mavca.policy import save_depth_encoder
     from mavca.pretrain import fit_depth_encoder
     from mavca.train import _SpacesEnv, export_pixel_policy
     from mavca.vecenv import encode_batch
 
     prof = load_profile(profile)
+    ws, pre = prof.warm_start, prof.pretrain
+    if ws is None or pre is None:
+        raise ValueError(f"profile {prof.name!r} has no warm_start (or no pretrain) section")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    pre = prof.pretrain
-    size, grid = tuple(prof.env.image_size), tuple(pre.grid)
+    common = dict(
+        image_size=tuple(prof.env.image_size),
+        grid=tuple(pre.grid),
+        depth_max=pre.depth_max,
+        speeds=tuple(ws.speeds),
+    )
     report: dict = {"rounds": []}
     t0 = time.time()
 
     demos = collect_parallel(
-        demo_steps, workers, prof.seed, image_size=size, grid=grid, depth_max=pre.depth_max
+        ws.demo_steps,
+        ws.workers,
+        prof.seed,
+        noise_std=tuple(ws.noise_std),
+        noise_rho=ws.noise_rho,
+        **common,
     )
     report["demos"] = {
         "steps": len(demos["action"]),
@@ -199,10 +232,15 @@ def warm_start(
     encoder_path = out / "encoder.pt"
     save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
     report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
-    log(f"[warm] encoder: {report['encoder']}")
+    log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
     features = [encode_batch(encoder, demos["image"], demos["state"])]
     actions = [demos["action"]]
+    transitions = [
+        _transitions(
+            demos, features[0], encode_batch(encoder, demos["next_image"], demos["next_state"])
+        )
+    ]
     del demos
     n_feat = features[0].shape[1]
     feat_space = spaces.Box(-np.inf, np.inf, (n_feat,), np.float32)
@@ -216,25 +254,32 @@ def warm_start(
         buffer_size=1,
     )
     actor = Actor(model.policy.actor)
-    for r in range(dagger_rounds + 1):
-        losses = fit_actor(actor, np.concatenate(features), np.concatenate(actions), seed=r)
+    for r in range(ws.dagger_rounds + 1):
+        losses = fit_actor(
+            actor,
+            np.concatenate(features),
+            np.concatenate(actions),
+            ws.bc_epochs,
+            ws.bc_batch_size,
+            ws.bc_learning_rate,
+            seed=prof.seed + r,
+        )
         row = {"round": r, "samples": int(sum(len(a) for a in actions)), "bc_loss": losses[-1]}
-        if r < dagger_rounds:
-            actor_path = out / "actor.jit"
-            th.jit.save(th.jit.trace(actor.eval(), th.zeros(1, n_feat)), str(actor_path))
+        if r < ws.dagger_rounds:
+            actor_path = out / "actor.pt"
+            th.save(actor.eval(), actor_path)
             fresh = collect_parallel(
-                dagger_steps,
-                workers,
+                ws.dagger_steps,
+                ws.workers,
                 prof.seed + 1 + r,
-                image_size=size,
-                grid=grid,
-                depth_max=pre.depth_max,
                 actor_path=str(actor_path),
                 encoder_path=str(encoder_path),
-                beta=beta,
+                beta=ws.beta,
+                **common,
             )
             features.append(fresh["feature"])
             actions.append(fresh["action"])
+            transitions.append(_transitions(fresh, fresh["feature"], fresh["next_feature"]))
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
@@ -242,13 +287,47 @@ def warm_start(
 
     with th.no_grad():  # a narrow policy std, so that SAC's stochastic actions stay near it
         model.policy.actor.log_std.weight.zero_()
-        model.policy.actor.log_std.bias.fill_(-2.0)
-    obs_space = TeleopEnv(image_size=size).observation_space
-    pixel = export_pixel_policy(model, encoder, obs_space, prof)
-    pixel.save(out / "policy.zip")
+        model.policy.actor.log_std.bias.fill_(ws.log_std)
+    model.save(out / "warm_model.zip")
+    obs_space = TeleopEnv(image_size=common["image_size"]).observation_space
+    export_pixel_policy(model, encoder, obs_space, prof).save(out / "warm_policy.zip")
+    merged = {k: np.concatenate([t[k] for t in transitions]) for k in TRANSITION_KEYS}
+    np.savez(out / "transitions.npz", **merged)
     report["seconds"] = time.time() - t0
-    (out / "warm_start.json").write_text(json.dumps(report, indent=1, default=float))
+    write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
     return report
+
+
+def _transitions(data: dict, obs: np.ndarray, next_obs: np.ndarray) -> dict[str, np.ndarray]:
+    return {
+        "obs": obs.astype(np.float32),
+        "next_obs": next_obs.astype(np.float32),
+        "executed": data["executed"].astype(np.float32),
+        "reward": data["reward"].astype(np.float32),
+        "terminated": data["terminated"].astype(bool),
+        "truncated": data["truncated"].astype(bool),
+    }
+
+
+def fill_replay_buffer(model, path: str | Path) -> int:  # noqa: ANN001
+    """Add the warm start's transitions to an SB3 model's replay buffer; returns how many."""
+    with np.load(path) as z:
+        t = {k: z[k] for k in TRANSITION_KEYS}
+    buffer = model.replay_buffer
+    n_envs = buffer.n_envs
+    n = len(t["reward"]) // n_envs * n_envs
+    for k in range(0, n, n_envs):
+        s = slice(k, k + n_envs)
+        infos = [{"TimeLimit.truncated": bool(tr)} for tr in t["truncated"][s]]
+        buffer.add(
+            t["obs"][s],
+            t["next_obs"][s],
+            t["executed"][s],
+            t["reward"][s],
+            t["terminated"][s] | t["truncated"][s],
+            infos,
+        )
+    return n
 
 
 if __name__ == "__main__":
@@ -257,8 +336,5 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profile", default="cpu")
     parser.add_argument("--out", required=True)
-    parser.add_argument("--demo-steps", type=int, default=30_000)
-    parser.add_argument("--dagger-rounds", type=int, default=3)
-    parser.add_argument("--dagger-steps", type=int, default=15_000)
     args = parser.parse_args()
-    warm_start(args.profile, args.out, args.demo_steps, args.dagger_rounds, args.dagger_steps)
+    warm_start(args.profile, args.out)

@@ -230,6 +230,49 @@ class PretrainArgs(_Section):
 
 
 @dataclass(frozen=True)
+class WarmStartArgs(_Section):
+    """`warm_start:` the privileged expert's demonstrations and DAgger before SAC
+    (mavca.imitation); the expert is used in training only, never deployed."""
+
+    section: ClassVar[str] = "warm_start"
+
+    demo_steps: int
+    """expert steps flown (perturbed) for the encoder and the first behaviour cloning"""
+    dagger_rounds: int
+    """rounds of DAgger after the first fit"""
+    dagger_steps: int
+    """steps flown per DAgger round (by the actor, or the expert with probability beta)"""
+    beta: float
+    """probability that a DAgger episode is flown by the expert"""
+    speeds: tuple[float, float]
+    """[m/s] v_d of each warm-start episode ~ U(lo, hi)"""
+    noise_std: tuple[float, float]
+    """range of the demonstrations' AR(1) perturbation std (action units), drawn per episode"""
+    noise_rho: float
+    """AR(1) coefficient of that perturbation"""
+    bc_epochs: int
+    """passes over the aggregated data per behaviour-cloning fit"""
+    bc_batch_size: int
+    """minibatch of the fit"""
+    bc_learning_rate: float
+    """Adam learning rate of the fit"""
+    log_std: float
+    """the actor's log std after the fit (state-independent), where SAC starts from"""
+    critic_warmup_steps: int
+    """critic-only gradient steps on the warm-start transitions before SAC starts"""
+    workers: int
+    """processes that fly the warm-start episodes"""
+
+    def check(self) -> None:
+        for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
+            _positive(getattr(self, key), f"warm_start.{key}")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
+        if not 0.0 < self.speeds[0] <= self.speeds[1]:
+            raise ValueError(f"warm_start.speeds must be 0 < lo <= hi, got {self.speeds}")
+
+
+@dataclass(frozen=True)
 class PipelineArgs(_Section):
     """`pipeline:` notebook parameters per stage of mavca.pipeline (checked there against the
     parameters each notebook declares). A stage left out gets none."""
@@ -275,6 +318,8 @@ class Profile(_Section):
     pretrain: PretrainArgs | None
     """null unless policy.extractor is "pretrained" """
     pipeline: PipelineArgs = field(default_factory=PipelineArgs)
+    warm_start: WarmStartArgs | None = None
+    """null: SAC starts from scratch; needs extractor "pretrained" """
 
     def check(self) -> None:
         _choice(self.device, DEVICES, "device")
@@ -287,6 +332,8 @@ class Profile(_Section):
             raise ValueError(
                 "the 'pretrain' section is required for, and only for, extractor 'pretrained'"
             )
+        if self.warm_start is not None and not pretrained:
+            raise ValueError("the 'warm_start' section needs extractor 'pretrained'")
         if pretrained and self.policy.extractor_kwargs:
             raise ValueError(
                 "extractor 'pretrained' takes its architecture from 'pretrain': "
@@ -348,7 +395,11 @@ def _build(cls: type, spec: Any, where: str) -> Any:
     if not isinstance(spec, Mapping):
         raise ValueError(f"{where} must be a mapping, got {type(spec).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    optional = {n for n, f in fields.items() if f.default_factory is not dataclasses.MISSING}
+    optional = {
+        n
+        for n, f in fields.items()
+        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+    }
     required = set(fields) - optional
     missing, unknown = sorted(required - set(spec)), sorted(set(spec) - set(fields))
     if missing or unknown:

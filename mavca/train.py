@@ -200,9 +200,12 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
 class HeldOutEval(BaseCallback):
     """Every `freq` steps: one episode per held-out corridor; log, append to eval.csv, keep best."""
 
-    def __init__(self, profile: Profile, out_dir: Path, encoder: DepthEncoder | None) -> None:
+    def __init__(
+        self, profile: Profile, out_dir: Path, encoder: DepthEncoder | None, at_start: bool = False
+    ) -> None:
         super().__init__()
         self.freq, self.out_dir, self.encoder = profile.eval.freq, out_dir, encoder
+        self.at_start = at_start  # also evaluate before the first step (a warm-started actor)
         self.profile = profile
         self.envs: list[gym.Env] | None = None
         self.next_eval = 0
@@ -222,6 +225,9 @@ class HeldOutEval(BaseCallback):
                 for w in worlds
             ]
         self.next_eval = (self.num_timesteps // self.freq + 1) * self.freq
+        if self.at_start:
+            self.evaluate()
+            self.at_start = False
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.next_eval:
@@ -435,9 +441,14 @@ def train(
         check_replay_buffer_fits(needed, profile.memory_fraction)
 
     encoder = None
+    warm = profile.warm_start is not None
     if pretrained:
         encoder_path = out_dir / "encoder.pt"
-        if not encoder_path.is_file():
+        if warm and not (out_dir / "warm_start.json").is_file():
+            from mavca.imitation import warm_start
+
+            warm_start(profile, out_dir)  # writes encoder.pt too
+        elif not encoder_path.is_file():
             pretrain_encoder(profile, encoder_path, progress=progress_bar)
         encoder = load_depth_encoder(encoder_path)
         venv = EncodeObservations(venv, encoder)
@@ -449,10 +460,12 @@ def train(
     model.set_logger(
         configure(str(out_dir / "logs" / f"from_{model.num_timesteps}"), ["csv", "tensorboard"])
     )
+    if warm and latest is None:
+        _apply_warm_start(model, out_dir, profile)
 
     callbacks = [
         AtomicCheckpoint(ckpt_dir, profile.checkpoint_freq),
-        HeldOutEval(profile, out_dir, encoder),
+        HeldOutEval(profile, out_dir, encoder, at_start=warm and latest is None),
     ]
     if progress_bar:
         callbacks.append(TqdmProgress(profile.total_steps))
@@ -475,6 +488,52 @@ def train(
         _save_atomic(deployable, path)
     _write_train_info(out_dir, profile, first_step, model.num_timesteps, time.time() - t_start)
     return out_dir / "policy.zip"
+
+
+def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
+    """Start SAC from the warm start (mavca.imitation): its actor, its transitions in the
+    replay buffer, and a critic fitted to them (actor frozen) so that the first actor updates
+    follow a critic that has seen data."""
+    warm = SAC.load(out_dir / "warm_model.zip", device="cpu")
+    for name in ("latent_pi", "mu", "log_std"):
+        getattr(model.policy.actor, name).load_state_dict(
+            getattr(warm.policy.actor, name).state_dict()
+        )
+    from mavca.imitation import fill_replay_buffer
+
+    n = fill_replay_buffer(model, out_dir / "transitions.npz")
+    print(f"[train] warm start: actor loaded, {n} transitions in the replay buffer", flush=True)
+    fit_critic(model, profile.warm_start.critic_warmup_steps)
+
+
+def fit_critic(model: SAC, steps: int) -> list[float]:
+    """SAC's critic update (twin Q, entropy-regularised soft target, Polyak-averaged target
+    network) without touching the actor or the entropy coefficient; returns the losses."""
+    from stable_baselines3.common.utils import polyak_update
+
+    policy, losses = model.policy, []
+    ent_coef = (
+        th.exp(model.log_ent_coef.detach())
+        if model.log_ent_coef is not None
+        else th.tensor(float(model.ent_coef_tensor))
+    )
+    for _ in range(steps):
+        data = model.replay_buffer.sample(model.batch_size, env=model._vec_normalize_env)
+        with th.no_grad():
+            next_actions, next_log_prob = policy.actor.action_log_prob(data.next_observations)
+            next_q = th.cat(policy.critic_target(data.next_observations, next_actions), dim=1)
+            next_q = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_log_prob.reshape(
+                -1, 1
+            )
+            target = data.rewards + (1 - data.dones) * model.gamma * next_q
+        qs = policy.critic(data.observations, data.actions)
+        loss = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs)
+        policy.critic.optimizer.zero_grad()
+        loss.backward()
+        policy.critic.optimizer.step()
+        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), model.tau)
+        losses.append(float(loss.item()))
+    return losses
 
 
 def _write_train_info(

@@ -1,0 +1,89 @@
+"""Warm start from the privileged expert: collection, behaviour cloning, and SAC resuming it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch as th
+import yaml
+from stable_baselines3 import SAC
+
+from mavca import imitation
+from mavca.profiles import load_profile
+from mavca.train import train
+
+WARM = {
+    "demo_steps": 60,
+    "dagger_rounds": 1,
+    "dagger_steps": 30,
+    "beta": 0.5,
+    "speeds": [2.0, 3.5],
+    "noise_std": [0.0, 0.3],
+    "noise_rho": 0.8,
+    "bc_epochs": 3,
+    "bc_batch_size": 16,
+    "bc_learning_rate": 1.0e-3,
+    "log_std": -2.0,
+    "critic_warmup_steps": 5,
+    "workers": 1,
+}
+
+
+def _profile(**changes):
+    from importlib.resources import files
+
+    spec = yaml.safe_load((files("mavca") / "profiles" / "smoke.yaml").read_text())
+    spec["warm_start"] = dict(WARM, **changes)
+    spec["total_steps"] = 40
+    spec["sac"]["learning_starts"] = 10
+    return load_profile(spec)
+
+
+def test_collect_labels_every_step_with_the_expert_and_keeps_transitions():
+    data = imitation.collect(
+        0, 25, (36, 64), (4, 8), 20.0, speeds=(2.0, 2.0), noise_std=(0.2, 0.2), noise_rho=0.5
+    )
+    n = len(data["action"])
+    assert n == 25 and data["image"].shape == (n, 36, 64, 3) and data["target"].shape == (n, 4, 8)
+    assert np.all(np.abs(data["action"]) <= 1.0) and np.all(np.abs(data["executed"]) <= 1.0)
+    assert not np.allclose(data["action"], data["executed"])  # the perturbation was flown
+    assert np.allclose(data["next_state"][:-1], data["state"][1:])  # one episode, in order
+
+
+def test_fit_actor_reduces_the_imitation_error():
+    model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [32, 32]}, buffer_size=1)
+    actor = imitation.Actor(model.policy.actor)
+    x = np.random.default_rng(0).normal(size=(512, 3)).astype(np.float32)
+    y = np.tanh(x[:, :1] - x[:, 1:2])
+    losses = imitation.fit_actor(actor, x, y, epochs=20, batch_size=64, learning_rate=3e-3)
+    assert losses[-1] < 0.2 * losses[0]
+    with th.no_grad():
+        sb3 = model.policy.actor(th.as_tensor(x[:4]), deterministic=True)  # squashed, in [-1, 1]
+        assert th.allclose(actor(th.as_tensor(x[:4])), sb3)
+
+
+def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
+    prof = _profile()
+    path = train(prof, tmp_path, progress_bar=False)
+    report = json.loads((tmp_path / "warm_start.json").read_text())
+    assert report["demos"]["steps"] == 60 and len(report["rounds"]) == 2
+    assert report["rounds"][1]["samples"] == 90
+    steps = [int(r["step"]) for r in _eval_rows(tmp_path)]
+    assert steps[0] == 0  # the warm-started actor is a checkpoint candidate
+    assert SAC.load(path, device="cpu").predict  # deployable pixel policy
+    with np.load(tmp_path / "transitions.npz") as z:
+        assert len(z["reward"]) == 90 and z["obs"].shape[1] == z["next_obs"].shape[1]
+
+
+def _eval_rows(out):
+    import csv
+
+    with open(out / "eval.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_warm_start_needs_the_pretrained_extractor():
+    with pytest.raises(ValueError, match="warm_start"):
+        _profile(beta=1.5)
