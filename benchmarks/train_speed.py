@@ -8,8 +8,9 @@ Default (a run): the profile's envs and SAC model, built as `mavca.train` builds
 "pretrained" with an untrained encoder of the same architecture: speed does not depend on the
 weights), learn for --steps env steps, with learning_starts lowered to --learning-starts so that
 a short run reaches the learning phase (nothing else changes; no held-out evaluation and no
-checkpoints). It reports env steps/s over the run and over its learning phase, and the share of
-the main process's wall time in
+checkpoints). It reports env steps/s over the run and over its learning phase, a digest of the
+learned weights (equal digests: the same thing was learned), and the share of the main
+process's wall time in
   - resets and env steps: the time the main process waits for the env workers, split in the
     ratio of the workers' own reset and step time (IPC and worker imbalance are split with it);
   - encoder inference (the frozen encoder, in the main process), policy inference (SB3's
@@ -25,11 +26,13 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import time
 from collections import defaultdict
 
 import gymnasium as gym
 import torch as th
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
@@ -121,6 +124,7 @@ def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict: 
 
     inner.step_wait = step_wait
     if profile.pretrained:
+        th.manual_seed(profile.seed)  # the same untrained encoder in every run
         venv = EncodeObservations(inner, _untrained_encoder(profile))
         _wrap_timer(venv, "encode", totals, "encoder")
     model = T._new_model(profile, venv)
@@ -160,7 +164,16 @@ def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict: 
         **{f"{k} share": v / wall for k, v in shares.items()},
         "reset ms (worker)": 1e3 * worker["reset"] / max(worker["episodes"], 1),
         "env step ms (worker)": 1e3 * worker["step"] / model.num_timesteps,
+        "weights": _fingerprint(model),
     }
+
+
+def _fingerprint(model: SAC) -> str:
+    """A digest of the learned weights: two runs that learned the same thing give the same one."""
+    digest = hashlib.sha256()
+    for tensor in model.policy.state_dict().values():
+        digest.update(tensor.detach().cpu().numpy().tobytes())
+    return digest.hexdigest()[:12]
 
 
 def estimate(name: str, env_steps: int, grad_steps: int) -> dict:
