@@ -20,8 +20,9 @@ def test_shipped_profiles_are_valid(name):
 @pytest.mark.parametrize("name", P.PROFILE_NAMES)
 def test_to_dict_gives_back_the_file(name):
     raw = yaml.safe_load((P.PROFILES_DIR / f"{name}.yaml").read_text())
-    assert P.load_profile(name).to_dict() == raw
-    assert P.load_profile(raw) == P.load_profile(name)
+    plain = P.load_profile(name).to_dict()
+    assert {key: plain[key] for key in raw} == raw  # optional sections left out: their default
+    assert P.load_profile(plain) == P.load_profile(raw) == P.load_profile(name)
 
 
 def test_paper_profile_is_the_paper():
