@@ -211,7 +211,8 @@ class FrameComposer:
         """One frame (432, 768, 3) uint8 of the env's current state."""
         self._views_for(self.env.world)
         s = self.env.state
-        chase = Image.fromarray(self.env.render_chase(image_size=CHASE_SIZE, back=CHASE_BACK))
+        view = self.env.render_chase(image_size=CHASE_SIZE, back=CHASE_BACK, up=CHASE_UP)
+        chase = Image.fromarray(view)
         _chase_marker(ImageDraw.Draw(chase), s.p, s.R)
         hit = info.get("collision_point")
         top = self._map.draw(
