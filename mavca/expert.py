@@ -42,6 +42,7 @@ EXPERT_PHASE = 3  # steps of the first jerk level of a candidate
 EXPERT_LEVELS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # first-phase jerk levels per axis (action units)
 EXPERT_COLLISION_COST = 1e4  # a rollout point in a blocked cell (earlier costs more)
 EXPERT_ACCEL_COST = 0.5  # terminal lateral/vertical acceleration, for a calm arrival
+EXPERT_TEMPERATURE = 2.0  # softmin temperature over candidate scores (0: the best one only)
 EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
 EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
@@ -244,5 +245,9 @@ def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
             acc + u * dt,
         )
     score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
-    best = int(np.argmin(score))
-    return np.array([u_x, *seqs[best, 0]], dtype=np.float32)
+    if EXPERT_TEMPERATURE <= 0.0:
+        first = seqs[int(np.argmin(score)), 0]
+    else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
+        w = np.exp(-(score - score.min()) / EXPERT_TEMPERATURE)
+        first = (w[:, None] * seqs[:, 0]).sum(axis=0) / w.sum()
+    return np.array([u_x, *first], dtype=np.float32)
