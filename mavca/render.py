@@ -10,14 +10,15 @@ Why in-memory meshes, and how they are handed to pybullet (3.2.7):
   chair leg would show the same pattern; our meshes carry UVs in metres (`TEXTURE_TILE_M`).
 - `createVisualShape(vertices=..., indices=..., normals=..., uvs=...)` keeps two references to
   every list it reads (the four lists and each row of them) and never drops them: fresh lists
-  would leak ~17 MB per 1600-box world (measured). `_MeshLists` hands it the same list objects
-  every time, refilled in place, so the leak is only a count on objects that live anyway.
+  would leak ~0.6 kB per vertex, 24 MB per 1600-box world (measured). `_MeshLists` hands it
+  the same list objects every time, refilled in place, so the leak is only a count on objects
+  that live anyway.
 - Values are rounded as the OBJ files of earlier versions stored them (vertices and UVs to
   1e-5, normals to 1e-4), so that frames stay bit-identical to theirs.
 - `removeBody` does not free a body's visual shape (~0.1 kB per vertex stays in the server) and
   only `resetSimulation` does, which also drops textures. So each world's bodies are removed,
   textures are loaded once and reused, and the client is reset (textures reloaded) only when
-  the shapes left behind exceed `MAX_RETIRED_VERTICES`, once every ~20 training corridors.
+  the shapes left behind exceed `MAX_RETIRED_VERTICES`, once every ~25 training corridors.
 
 Camera conventions: the camera sits at the MAV centre and looks along body x with
 body z up, so it tilts with roll and pitch; `body_fixed=False` keeps only the yaw (a level
