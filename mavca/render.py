@@ -28,8 +28,10 @@ the optical axis (z-depth), `far` where a ray hits nothing.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import math
+import weakref
 from typing import NamedTuple
 
 import numpy as np
@@ -541,6 +543,7 @@ class Renderer:
         self.body_fixed = bool(body_fixed)
         self.world: World | None = None
         self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        _OPEN.add(self)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
         self._lists = _MeshLists()
         self._textures: dict[str, int | None] = {}  # material -> texture id in this client
@@ -682,3 +685,14 @@ class Renderer:
 
     def __del__(self) -> None:
         self.close()
+
+
+# Renderers still open at exit are closed before the interpreter tears modules down (then
+# pybullet's own clean-up would fail and print "Exception ignored").
+_OPEN: weakref.WeakSet[Renderer] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_open_renderers() -> None:
+    for renderer in list(_OPEN):
+        renderer.close()
