@@ -1,12 +1,14 @@
 # cpu: learns on two CPU cores in at most two hours (this reproduction's budget). Pixel SAC on CPU is bound
 # by the CNN's gradient steps, so the encoder is trained once by supervision (coarse depth from
-# the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features.
+# the RGB frame) and frozen; SAC then trains only the 256-128-64 heads on its features. SAC from
+# scratch on 2 cores learns to hold a free lane, not to look, so the actor is warm-started from a
+# privileged expert (warm_start: demonstrations, DAgger; mavca.imitation) and SAC fine-tunes it.
 name: cpu
 seed: 0
-total_steps: 100000             # the shipped run: best held-out checkpoint (70k) is shipped
+total_steps: 30000              # SAC fine-tuning after the warm start; best held-out checkpoint shipped
 torch_threads: 1
 device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
-checkpoint_freq: 10000
+checkpoint_freq: 5000
 memory_fraction: 0.5            # the replay buffer may take at most this share of free memory
 
 env:
@@ -29,7 +31,7 @@ sac:
   learning_rate: 3.0e-4
   buffer_size: 300000           # features are 76 float32: 0.2 GB
   batch_size: 256               # as the paper
-  learning_starts: 5000
+  learning_starts: 1000          # the buffer already holds the warm start's transitions
   train_freq: 1
   gradient_steps: 1
   gamma: 0.99
@@ -39,7 +41,7 @@ sac:
   optimize_memory_usage: false
 
 eval:
-  freq: 10000                   # SAC's held-out SR oscillates: evaluate often, keep the best
+  freq: 5000                    # SAC's held-out SR oscillates: evaluate often, keep the best
   n_worlds: 10                  # held-out training-like corridors (not TL1-TL4)
   first_seed: 1000000
   eval_noise: true
@@ -50,7 +52,7 @@ pretrain:
   noise_std: [0.2, 1.0]         # AR(1) jerk perturbation std range (action units)
   noise_rho: 0.9
   apf_fraction: 0.7             # episodes flown by APF-CATF (else tracking only)
-  grid: [4, 8]                  # coarse depth target: rows x cols of per-cell min depth
+  grid: [6, 12]                 # coarse depth target: rows x cols of per-cell min depth
   depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
   embed_dim: 64
   channels: [32, 64, 64]
@@ -61,6 +63,21 @@ pretrain:
   learning_rate: 1.0e-3
   val_fraction: 0.1
   seed: 0
+
+warm_start:                     # mavca.imitation (the expert is never deployed)
+  demo_steps: 30000             # perturbed expert flights: encoder frames and the first fit
+  dagger_rounds: 5
+  dagger_steps: 15000           # per round, flown by the actor (or the expert, p = beta)
+  beta: 0.2
+  speeds: [2.0, 3.5]            # v_d ~ U(2, 3.5) per episode: the evaluation's range [R]
+  noise_std: [0.0, 0.6]         # AR(1) perturbation std range of the demonstrations
+  noise_rho: 0.8
+  bc_epochs: 15
+  bc_batch_size: 256
+  bc_learning_rate: 1.0e-3
+  log_std: -2.0                 # SAC starts from a narrow policy around the fitted mean
+  critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
+  workers: 2
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
 pipeline:
