@@ -465,8 +465,13 @@ class _MeshLists:
             rows = self._rows[key]
             while len(rows) < len(values):
                 rows.append([0.0] * values.shape[1])
-            for row, new in zip(rows, obj_rounded(values, decimals).tolist(), strict=False):
-                row[:] = new
+            columns = obj_rounded(values, decimals).T.tolist()  # element stores: ~2x faster
+            if len(columns) == 3:
+                for row, x, y, z in zip(rows, *columns, strict=False):
+                    row[0], row[1], row[2] = x, y, z
+            else:
+                for row, x, y in zip(rows, *columns, strict=False):
+                    row[0], row[1] = x, y
 
     def kwargs(self, chunk: Chunk) -> dict[str, list]:
         """createVisualShape's keyword arguments for one chunk of the loaded world."""
