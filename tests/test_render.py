@@ -256,7 +256,7 @@ def _random_world(rng: np.random.Generator, n: int = 300) -> World:
         )
         for i in range(n)
     ] + [Primitive("cylinder", tuple(rng.uniform(-20, 20, 3)), (0.3, 1.0), material="metal")]
-    return world_of(*prims)  # fmt: skip
+    return world_of(*prims)
 
 
 def _rss_mb() -> float:
@@ -277,7 +277,7 @@ def test_reloading_worlds_keeps_memory_bounded(monkeypatch):
     for _ in range(30):
         r.load_world(_random_world(rng))
     gc.collect()
-    assert sum(type(o) is list for o in gc.get_objects()) - lists < 100  # fresh lists: 7 k/world
+    assert sum(type(o) is list for o in gc.get_objects()) - lists < 100  # fresh lists: 22 k/world
     assert (_rss_mb() - before) / 30 < 0.2  # MB per world (fresh lists: ~4, no reset: ~0.8)
     r.close()
 
@@ -295,6 +295,7 @@ def test_a_world_renders_the_same_after_others(monkeypatch):
         return [r.render([-25.0, y, 0.0], rot, depth=True) for y in (-5.0, 0.0, 5.0)]
 
     first = frames(worlds[0])
+    assert all((depth < r.far).mean() > 0.2 for _, depth in first)  # boxes in view
     resets = []
     for k in range(6):  # removals and at least one reset between the renders of worlds[0]
         frames(worlds[1 + k % 2])
