@@ -35,6 +35,7 @@ EXPERT_VOXEL = 0.5  # grid of the plan [m] (the S-DOD grid)
 EXPERT_MARGIN = 0.3  # blocked within MAV radius + this of an obstacle [m]
 EXPERT_STRIDE = 3  # a sideways move at most every 3rd cell in x (slope 1/3)
 EXPERT_LAMBDA = 1.0  # weight of the distance to the line in the edge cost [1/m]
+EXPERT_SIDE_BIAS = 0.3  # a consistent side where passing either way costs about the same
 EXPERT_CLEARANCE = 1.5  # clearance below which the edge cost grows [m]
 EXPERT_CLEARANCE_GAIN = 4.0  # weight of the clearance penalty
 EXPERT_HORIZON = 12  # rollout steps of each candidate (2.4 s)
@@ -61,6 +62,7 @@ class Plan:
         _, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
         penalty = np.maximum(0.0, 1.0 - clearance / EXPERT_CLEARANCE)
         cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + EXPERT_CLEARANCE_GAIN * penalty
+        cell += EXPERT_SIDE_BIAS * (np.tanh(-gy) + np.tanh(-gz))  # near-ties: pass left, above
         self.free = free
         self.cost_to_go, self.move = _dynamic_programme(
             free, cell, xs, world.x_max, resolution, EXPERT_STRIDE
