@@ -92,9 +92,12 @@ def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
     assert p.total_steps == 10 and p.sac.tau == P.load_profile("cpu").sac.tau
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.sac.batch_size = 64
-    # several changes are checked together: compact without a pretrain section is valid
-    q = P.with_changes("cpu", policy={"extractor": "compact"}, pretrain=None)
+    # several changes are checked together: compact without a pretrain section (nor the warm
+    # start, which needs it) is valid
+    q = P.with_changes("cpu", policy={"extractor": "compact"}, pretrain=None, warm_start=None)
     assert q.pretrain is None and not q.pretrained
+    with pytest.raises(ValueError, match="warm_start"):
+        P.with_changes("cpu", policy={"extractor": "compact"}, pretrain=None)
 
 
 def test_gym_kwargs_of_the_env_section():
