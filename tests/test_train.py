@@ -95,12 +95,14 @@ gym.register(FAKE_ID, entry_point=FakeTeleopEnv)
 
 
 def fake(profile: str, **changes) -> P.Profile:
-    """A named profile pointed at the fake env, at toy sizes."""
+    """A named profile pointed at the fake env, at toy sizes (no warm start: its expert flies
+    the real corridors; tests/test_imitation.py covers it)."""
     p = P.with_changes(
         profile,
         env={"id": FAKE_ID, "image_size": [36, 64], "n_envs": 1, "vec_env": "dummy"},
         eval={"freq": 100, "n_worlds": 2},
         checkpoint_freq=100,
+        warm_start=None,
     )
     return P.with_changes(p, **changes)
 
@@ -232,6 +234,7 @@ def test_compact_pixel_sac_on_fake_env(tmp_path):
             },
         },
         pretrain=None,
+        warm_start=None,
         sac={"buffer_size": 200, "batch_size": 8, "learning_starts": 50},
     )
     model = SAC.load(T.train(p, tmp_path / "run", progress_bar=False))
