@@ -65,7 +65,7 @@ def ship(
         raise ValueError(f"{run} holds no trained policy (policy.zip); train first")
     dest.mkdir(parents=True, exist_ok=True)
     copy_atomic(src, dest / POLICY)
-    for name in ("profile.yaml", "eval.csv", "train_info.json"):
+    for name in ("profile.yaml", "eval.csv", "train_info.json", "warm_start.json"):
         if (run / name).exists():
             copy_atomic(run / name, dest / name)
     progress = merged_progress(run)

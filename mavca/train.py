@@ -560,6 +560,9 @@ def _write_train_info(
     if encoder_report.is_file():
         report = json.loads(encoder_report.read_text())
         info["encoder"] = {k: v for k, v in report.items() if k != "history"}
+    warm_report = out_dir / "warm_start.json"
+    if warm_report.is_file():  # its seconds are part of the run's first segment
+        info["warm_start"] = json.loads(warm_report.read_text())
     write_atomic(path, json.dumps(info, indent=1))
 
 
