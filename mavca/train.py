@@ -197,6 +197,12 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
     }
 
 
+def eval_rank(row: dict) -> tuple[float, float]:
+    """How held-out evaluations are compared: success rate, then mean return (eq. 8), so that
+    among checkpoints that all fail the one that flies farther and closer to the line wins."""
+    return (float(row["success_rate"]), float(row["mean_return"]))
+
+
 class HeldOutEval(BaseCallback):
     """Every `freq` steps: one episode per held-out corridor; log, append to eval.csv, keep best."""
 
@@ -250,7 +256,7 @@ class HeldOutEval(BaseCallback):
         for key in ("success_rate", "collision_rate", "mean_steps", "mean_return"):
             self.logger.record(f"eval/{key}", row[key])
         rows = read_eval_csv(self.out_dir / "eval.csv")
-        if not rows or row["success_rate"] >= max(r["success_rate"] for r in rows):
+        if not rows or eval_rank(row) >= max(eval_rank(r) for r in rows):
             _save_atomic(self.model, self.out_dir / "checkpoints" / "best_model.zip")
         _write_eval_csv(self.out_dir / "eval.csv", [*rows, row])
         return row
@@ -545,7 +551,7 @@ def _write_train_info(
     segments = json.loads(path.read_text())["segments"] if path.is_file() else []
     segments.append({"from_step": first, "to_step": last, "seconds": round(seconds, 1)})
     rows = read_eval_csv(out_dir / "eval.csv")
-    best = max(reversed(rows), key=lambda r: r["success_rate"], default=None)  # the kept one
+    best = max(reversed(rows), key=eval_rank, default=None)  # the kept one
     encoder_report = out_dir / "encoder.json"
     info = {
         "seed": profile.seed,
