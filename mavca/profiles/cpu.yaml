@@ -5,7 +5,7 @@
 # privileged expert (warm_start: demonstrations, DAgger; mavca.imitation) and SAC fine-tunes it.
 name: cpu
 seed: 0
-total_steps: 30000              # SAC fine-tuning after the warm start; best held-out checkpoint shipped
+total_steps: 10000              # SAC fine-tuning after the warm start; best held-out checkpoint shipped
 torch_threads: 1
 device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 5000
@@ -52,7 +52,7 @@ pretrain:
   noise_std: [0.2, 1.0]         # AR(1) jerk perturbation std range (action units)
   noise_rho: 0.9
   apf_fraction: 0.7             # episodes flown by APF-CATF (else tracking only)
-  grid: [6, 12]                 # coarse depth target: rows x cols of per-cell min depth
+  grid: [9, 16]                 # coarse depth target: rows x cols of per-cell min depth
   depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
   embed_dim: 64
   channels: [32, 64, 64]
