@@ -1,0 +1,42 @@
+"""The privileged expert (mavca.expert) on 10 held-out training-like corridors, noisy trials.
+
+The same corridors as training's held-out evaluation (generator seeds from 10^6, never used
+for training); one trial each (seed k), at each evaluation speed.
+
+    python benchmarks/expert_check.py
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mavca import paper
+from mavca.envs import TeleopEnv
+from mavca.expert import Expert
+from mavca.worlds import World, make_world
+
+N_WORLDS, FIRST_SEED = 10, 10**6
+
+
+def fly(world: World, v_d: float, seed: int) -> bool:
+    """One noisy trial of the expert; True on success."""
+    env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
+    obs, info = env.reset(seed=seed)
+    expert, done = Expert(), False
+    expert.reset(world)
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+        done = terminated or truncated
+    env.close()
+    return not (info["collision"] or info["deviation_exceeded"])
+
+
+def main() -> None:
+    worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
+    for v_d in paper.EVAL_SPEEDS:
+        wins = sum(fly(w, v_d, k) for k, w in enumerate(worlds))
+        print(f"expert at {v_d} m/s: {wins} / {N_WORLDS} held-out corridors", flush=True)
+
+
+if __name__ == "__main__":
+    main()
