@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 
-from mavca.worlds import materials
+from mavca.worlds import barriers, materials
 from mavca.worlds.primitives import Primitive, World
 from mavca.worlds.scenes import STRUCTURE_LABELS
 
@@ -74,7 +74,9 @@ def _draw(ax: Axes, prims: list[Primitive], axes: tuple[int, int], alpha: float)
     polys = [outline(p, axes) for p in prims]
     colors = [(*materials.mean_color(p.material), alpha) for p in prims]
     edges = [(0.15, 0.15, 0.15, min(1.0, alpha + 0.1)) for _ in prims]
-    ax.add_collection(PolyCollection(polys, facecolors=colors, edgecolors=edges, linewidths=0.4))
+    # barriers are thin walls across a 200 m map: a wider edge keeps them visible
+    widths = [1.5 if p.label in barriers.ALL_KINDS else 0.4 for p in prims]
+    ax.add_collection(PolyCollection(polys, facecolors=colors, edgecolors=edges, linewidths=widths))
 
 
 def _draw_line(ax: Axes, world: World) -> None:

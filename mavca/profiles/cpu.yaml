@@ -86,4 +86,4 @@ pipeline:
   evaluate: {methods: [apf, sac], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG],
              speeds: [2.0, 3.0, 3.5], n_trials: 10, workers: 2, apf_image_size: [144, 256]}
   tables: {n_boot: 10000}
-  figures: {indoor: TL1, outdoor: FP, fig5_speed: 2.0, fig5_seeds: [0]}
+  figures: {indoor: TL1, outdoor: FP, fig5_speed: 2.0, fig5_seeds: [0, 1]}
