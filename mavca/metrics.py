@@ -295,4 +295,3 @@ def cached_optimal_path(
     path, value = optimal_path(world, resolution, lam, radius)
     savez_atomic(path_file, path=path, d_opt=np.float64(value))
     return path, value
-
