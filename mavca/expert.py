@@ -1,4 +1,4 @@
-"""A privileged expert: plans on the ground-truth grid and flies the plan with the cascade.
+"""A privileged expert: plans on the ground-truth grid, flies by sampled jerk rollouts.
 
 It sees what the policy never does (the world's primitives), so it is a teacher, not a method:
 its demonstrations warm-start the policy (`mavca.imitation`), and it labels the states the
@@ -14,10 +14,13 @@ clearance to the nearest obstacle (distance transform of the free grid, C = EXPE
 the plan hugs the line where nothing is in the way and passes obstacles with room to spare.
 Cells within MAV radius + EXPERT_MARGIN of a primitive are blocked.
 
-The controller looks ahead along the plan from the MAV's current cell (defined everywhere, so
-it can label any visited state), aims the lateral velocity at the plan point `lookahead` ahead
-and the forward velocity at v_d plus a correction of the lag behind p_r, then applies the
-baseline's velocity and acceleration layers (eq. 10, 11).
+Each step the controller rolls out candidate lateral/vertical jerk sequences (EXPERT_LEVELS for
+the first EXPERT_PHASE steps, then -1/0/1, over EXPERT_HORIZON steps) with the exact triple
+integrator, penalises those that enter a blocked cell, scores the rest by the cost-to-go where
+they end, and applies the softmin-weighted first move (a smooth label to imitate). The forward
+axis tracks v_d plus a correction of the lag behind p_r through the baseline's velocity and
+acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the expert can
+label any state the policy visits.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 from scipy import ndimage
 
-from mavca import metrics, paper
+from mavca import dynamics, metrics, paper
 from mavca.baseline import cascade
 from mavca.worlds.primitives import World
 
@@ -208,16 +211,13 @@ def _candidates() -> np.ndarray:
     return np.array(seqs)
 
 
-_CANDIDATES = None
+_CANDIDATES = _candidates()
 
 
 def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the first move of the candidate sequence whose
     rollout (exact triple integrator) stays clear and ends at the lowest cost-to-go."""
-    global _CANDIDATES
-    if _CANDIDATES is None:
-        _CANDIDATES = _candidates()
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -238,14 +238,10 @@ def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
         u[:, 1:] = seqs[:, step] * paper.J_MAX
-        for frac in (0.5, 1.0):
-            q = pos + vel * dt * frac + acc * (dt * frac) ** 2 / 2 + u * (dt * frac) ** 3 / 6
+        halfway = dynamics.integrate_jerk(pos, vel, acc, u, dt / 2)[0]
+        pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
+        for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
-        pos, vel, acc = (
-            pos + vel * dt + acc * dt**2 / 2 + u * dt**3 / 6,
-            vel + acc * dt + u * dt**2 / 2,
-            acc + u * dt,
-        )
     score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
     if EXPERT_TEMPERATURE <= 0.0:
         first = seqs[int(np.argmin(score)), 0]
