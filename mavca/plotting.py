@@ -11,8 +11,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 
 from mavca.worlds import barriers, materials
-from mavca.worlds.primitives import Primitive, World
-from mavca.worlds.scenes import STRUCTURE_LABELS
+from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
 
 STRUCTURE_ALPHA = 0.25  # walls, floors and fences are context, not the obstacles of interest
 OBJECT_ALPHA = 0.9

@@ -37,7 +37,7 @@ from mavca.camera import camera_intrinsics
 from mavca.plotting import outline
 from mavca.render import Renderer
 from mavca.worlds import World, materials
-from mavca.worlds.scenes import STRUCTURE_LABELS
+from mavca.worlds.primitives import STRUCTURE_LABELS
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_POLICY = ROOT / "data" / "models" / "cpu" / "policy.zip"

@@ -21,10 +21,9 @@ import math
 import numpy as np
 
 from mavca import paper
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
 
 LANE_SPACING = 0.4  # grid spacing of lanes across the cross-section [m]
-STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")  # not obstacles of a lane
 RIM_POINTS = 24  # points per rim of a round part whose shadow is not a rectangle
 
 
@@ -105,11 +104,15 @@ def _polygon_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 
 def blocked_by(
-    prim: Primitive, ys: np.ndarray, zs: np.ndarray, radius: float = paper.MAV_RADIUS
+    prim: Primitive,
+    ys: np.ndarray,
+    zs: np.ndarray,
+    radius: float = paper.MAV_RADIUS,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[slice, slice, np.ndarray] | None:
     """The lanes of the (ys, zs) grid that the primitive blocks, as (rows, cols, mask) of the
-    grid window it can reach, or None when it reaches none."""
-    lo, hi = prim.aabb()
+    grid window it can reach, or None when it reaches none. box: prim.aabb(), if at hand."""
+    lo, hi = prim.aabb() if box is None else box
     i = np.flatnonzero((ys >= lo[1] - radius) & (ys <= hi[1] + radius))
     j = np.flatnonzero((zs >= lo[2] - radius) & (zs <= hi[2] + radius))
     if len(i) == 0 or len(j) == 0:
@@ -130,20 +133,9 @@ def blocked_by(
     return rows, cols, d <= radius
 
 
-def obstacles(world: World) -> list[Primitive]:
-    """The primitives that can block a lane: everything but structure, within 0 <= x <= x_max."""
-    out = []
-    for p in world.primitives:
-        if p.label in STRUCTURE_LABELS:
-            continue
-        lo, hi = p.aabb()
-        if hi[0] >= 0.0 and lo[0] <= world.x_max:
-            out.append(p)
-    return out
-
-
 class LaneMap:
-    """Which lanes of a world's cross-section are blocked, updated one primitive at a time."""
+    """Which lanes of a world's cross-section are blocked, updated one primitive at a time;
+    a primitive counts when its bounding box reaches into 0 <= x <= x_max."""
 
     def __init__(
         self, world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
@@ -155,10 +147,10 @@ class LaneMap:
 
     def add(self, prims: list[Primitive] | tuple[Primitive, ...]) -> None:
         for prim in prims:
-            lo, hi = prim.aabb()
+            lo, hi = box = prim.aabb()
             if hi[0] < 0.0 or lo[0] > self.x_max:
                 continue
-            hit = blocked_by(prim, self.ys, self.zs, self.radius)
+            hit = blocked_by(prim, self.ys, self.zs, self.radius, box)
             if hit is not None:
                 rows, cols, mask = hit
                 self.blocked[rows, cols] |= mask
@@ -170,12 +162,20 @@ class LaneMap:
         return ~self.blocked
 
 
+def lane_map(
+    world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
+) -> LaneMap:
+    """The lanes of `world` blocked by its obstacles (every primitive but the structure)."""
+    lanes = LaneMap(world, spacing, radius)
+    lanes.add([p for p in world.primitives if p.label not in STRUCTURE_LABELS])
+    return lanes
+
+
 def first_block_x(
     world: World, spacing: float = LANE_SPACING, radius: float = paper.MAV_RADIUS
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(ys, zs, x): for each lane, the x [m] of the first obstacle that blocks it (inf: free)."""
-    lanes = LaneMap(world, spacing, radius)
-    lanes.add(obstacles(world))
+    lanes = lane_map(world, spacing, radius)
     return lanes.ys, lanes.zs, lanes.first_x
 
 
@@ -187,6 +187,5 @@ def free_lanes(
     >>> ys, zs, free = free_lanes(make_world("TL1")); int(free.sum())
     0
     """
-    lanes = LaneMap(world, spacing, radius)
-    lanes.add(obstacles(world))
+    lanes = lane_map(world, spacing, radius)
     return lanes.ys, lanes.zs, lanes.free

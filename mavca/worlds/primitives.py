@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 KINDS = ("box", "cylinder", "sphere")
+# labels of a scene's structure (not obstacles placed in it): maps draw it lightly, lanes ignore it
+STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")
 
 
 @dataclass(frozen=True)

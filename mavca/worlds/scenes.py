@@ -28,7 +28,6 @@ CORRIDOR_BOUNDS = (
     (paper.CORRIDOR_X0, -CORRIDOR_HALF_WIDTH, paper.FLOOR_Z),
     (CORRIDOR_X1, CORRIDOR_HALF_WIDTH, CEILING_Z),
 )
-STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")
 EMPTY_MATERIALS = ("concrete", "plaster", "plaster")  # floor, walls, ceiling of `empty`
 
 OBJECT_CLEARANCE = 0.3  # minimum gap between the bounding boxes of two objects [m]
