@@ -57,7 +57,8 @@ def _prim(kind: str, centre, size, rpy, material: str, label: str) -> Primitive:
     )
 
 
-def _box(lo, hi, material: str, label: str) -> Primitive:  # noqa: ANN001 (3-sequences)
+def box_between(lo, hi, material: str, label: str) -> Primitive:  # noqa: ANN001 (3-sequences)
+    """An axis-aligned box by its corners lo, hi."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     return _prim("box", (lo + hi) / 2, (hi - lo) / 2, (0, 0, 0), material, label)
 
@@ -69,7 +70,10 @@ def _bar_y(x: float, y0: float, y1: float, zc: float, r: float, material: str, l
     )
 
 
-def _post(x: float, y: float, z0: float, z1: float, r: float, material: str, label: str):  # noqa: ANN202
+def post(
+    x: float, y: float, z0: float, z1: float, r: float, material: str, label: str
+) -> Primitive:  # noqa: E501
+    """A vertical cylinder of radius r from z0 to z1 at (x, y)."""
     return _prim("cylinder", (x, y, (z0 + z1) / 2), (r, (z1 - z0) / 2), (0, 0, 0), material, label)
 
 
@@ -91,9 +95,11 @@ def partition_wall(frame: Frame, rng: np.random.Generator, material: str) -> lis
     for a, b in ((-w, g0), (g1, w)):
         edges = np.linspace(a, b, max(1, round((b - a) / 2.0)) + 1)
         for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
-            prims.append(_box((x - t, c0, z0), (x + t, c1 - 0.03, z1), material, label))
+            prims.append(box_between((x - t, c0, z0), (x + t, c1 - 0.03, z1), material, label))
     for y in (g0, g1):
-        prims.append(_box((x - 0.12, y - 0.06, z0), (x + 0.12, y + 0.06, z1), material, label))
+        prims.append(
+            box_between((x - 0.12, y - 0.06, z0), (x + 0.12, y + 0.06, z1), material, label)
+        )
     return prims
 
 
@@ -106,10 +112,12 @@ def glass_screen(frame: Frame, rng: np.random.Generator, material: str) -> list[
     prims = []
     for a, b in ((-w, g0), (g1, w)):
         edges = np.linspace(a, b, max(1, round((b - a) / 1.5)) + 1)
-        prims.append(_box((x - t, a, z0), (x + t, b, z1), material, label))
-        prims += [_post(x, y, z0, z1, 0.07, material, label) for y in edges if abs(y) < w - 0.1]
-    prims.append(_box((x - 0.1, -w, zt), (x + 0.1, w, zt + 0.15), material, label))
-    prims.append(_box((x - t, g0, zt + 0.15), (x + t, g1, z1), material, label))  # above the bay
+        prims.append(box_between((x - t, a, z0), (x + t, b, z1), material, label))
+        prims += [post(x, y, z0, z1, 0.07, material, label) for y in edges if abs(y) < w - 0.1]
+    prims.append(box_between((x - 0.1, -w, zt), (x + 0.1, w, zt + 0.15), material, label))
+    prims.append(
+        box_between((x - t, g0, zt + 0.15), (x + t, g1, z1), material, label)
+    )  # above the bay
     return prims
 
 
@@ -122,9 +130,9 @@ def counter(frame: Frame, rng: np.random.Generator, material: str) -> list[Primi
     top = z0 + rng.uniform(*LOW_TOP)
     d, label = rng.uniform(0.3, 0.6), "counter"
     return [
-        _box((x - d, -w, z0 + 0.1), (x + d, w, top - 0.05), material, label),
-        _box((x - d - 0.08, -w, top - 0.05), (x + d + 0.08, w, top), material, label),
-        _box((x - d + 0.05, -w, z0), (x + d - 0.05, w, z0 + 0.1), material, label),
+        box_between((x - d, -w, z0 + 0.1), (x + d, w, top - 0.05), material, label),
+        box_between((x - d - 0.08, -w, top - 0.05), (x + d + 0.08, w, top), material, label),
+        box_between((x - d + 0.05, -w, z0), (x + d - 0.05, w, z0 + 0.1), material, label),
     ]
 
 
@@ -133,8 +141,8 @@ def barrier_rail(frame: Frame, rng: np.random.Generator, material: str) -> list[
     x, w, z0, _ = frame
     top = z0 + rng.uniform(*LOW_TOP)
     label = "barrier_rail"
-    prims = [_box((x - 0.05, -w, z0), (x + 0.05, w, top - 0.25), material, label)]
-    prims += [_post(x, y, z0, top, 0.05, material, label) for y in np.linspace(-w, w, 9)[1:-1]]
+    prims = [box_between((x - 0.05, -w, z0), (x + 0.05, w, top - 0.25), material, label)]
+    prims += [post(x, y, z0, top, 0.05, material, label) for y in np.linspace(-w, w, 9)[1:-1]]
     prims.append(_bar_y(x, -w, w, top - 0.04, 0.04, material, label))
     prims.append(_bar_y(x, -w, w, top - 0.6, 0.03, material, label))
     return prims
@@ -149,8 +157,8 @@ def hanging_panel(frame: Frame, rng: np.random.Generator, material: str) -> list
     bottom = z0 + rng.uniform(*HIGH_BOTTOM)
     label = "hanging_panel"
     return [
-        _box((x - 0.1, -w, bottom + 0.15), (x + 0.1, w, z1), material, label),
-        _box((x - 0.25, -w, bottom), (x + 0.25, w, bottom + 0.15), material, label),
+        box_between((x - 0.1, -w, bottom + 0.15), (x + 0.1, w, z1), material, label),
+        box_between((x - 0.25, -w, bottom), (x + 0.25, w, bottom + 0.15), material, label),
     ]
 
 
@@ -164,7 +172,7 @@ def banner(frame: Frame, rng: np.random.Generator, material: str) -> list[Primit
     for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
         low = bottom + rng.uniform(0.0, 0.3)
         prims.append(
-            _box(
+            box_between(
                 (x - 0.02, c0 + 0.02, low + 0.05), (x + 0.02, c1 - 0.02, z1 - 0.1), material, label
             )
         )
@@ -180,8 +188,8 @@ def duct(frame: Frame, rng: np.random.Generator, material: str) -> list[Primitiv
     x, w, z0, z1 = frame
     zc, hh = z0 + rng.uniform(*BEAM_CENTRE), rng.uniform(*BEAM_HALF)
     d, label = rng.uniform(0.3, 0.6), "duct"
-    prims = [_box((x - d, -w, zc - hh), (x + d, w, zc + hh), material, label)]
-    prims += [_post(x, y, zc + hh, z1, 0.02, material, label) for y in np.linspace(-w, w, 6)[1:-1]]
+    prims = [box_between((x - d, -w, zc - hh), (x + d, w, zc + hh), material, label)]
+    prims += [post(x, y, zc + hh, z1, 0.02, material, label) for y in np.linspace(-w, w, 6)[1:-1]]
     return prims
 
 
@@ -195,7 +203,7 @@ def pipe_rack(frame: Frame, rng: np.random.Generator, material: str) -> list[Pri
         _bar_y(x, -w, w, z, r, material, label) for z in np.linspace(zc - hh + r, zc + hh - r, n)
     ]
     for y in np.linspace(-w, w, 5)[1:-1]:
-        prims.append(_post(x + r + 0.05, y, zc - hh, z1, 0.03, material, label))
+        prims.append(post(x + r + 0.05, y, zc - hh, z1, 0.03, material, label))
     return prims
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from mavca import paper
 from mavca.worlds import scenes
+from mavca.worlds.barriers import box_between, post
 from mavca.worlds.primitives import Primitive, World
 
 PROBES = ("slalom", "windows", "over_under", "forest")
@@ -25,26 +26,18 @@ W = scenes.CORRIDOR_HALF_WIDTH
 Z0, Z1 = paper.FLOOR_Z, scenes.CEILING_Z
 
 
-def _box(lo, hi, material: str, label: str) -> Primitive:  # noqa: ANN001
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return Primitive(
-        "box",
-        tuple(float(v) for v in (lo + hi) / 2),
-        tuple(float(v) for v in (hi - lo) / 2),
-        (0.0, 0.0, 0.0),
-        material,
-        label,
-    )
-
-
 def _slalom() -> list[Primitive]:
     prims = []
     for k, x in enumerate(np.arange(14.0, 176.0, 18.0)):
         gap = 3.5
         if k % 2 == 0:
-            prims.append(_box((x - 0.15, -W, Z0), (x + 0.15, W - gap, Z1), "plaster", "probe_wall"))
+            prims.append(
+                box_between((x - 0.15, -W, Z0), (x + 0.15, W - gap, Z1), "plaster", "probe_wall")
+            )
         else:
-            prims.append(_box((x - 0.15, -W + gap, Z0), (x + 0.15, W, Z1), "plaster", "probe_wall"))
+            prims.append(
+                box_between((x - 0.15, -W + gap, Z0), (x + 0.15, W, Z1), "plaster", "probe_wall")
+            )
     return prims
 
 
@@ -57,10 +50,10 @@ def _windows() -> list[Primitive]:
         zc = rng.uniform(Z0 + size / 2 + 0.5, Z1 - size / 2 - 0.5)
         y0, y1, z0, z1 = yc - size / 2, yc + size / 2, zc - size / 2, zc + size / 2
         m, lab = "brick", "probe_window_wall"
-        prims.append(_box((x - 0.2, -W, Z0), (x + 0.2, y0, Z1), m, lab))
-        prims.append(_box((x - 0.2, y1, Z0), (x + 0.2, W, Z1), m, lab))
-        prims.append(_box((x - 0.2, y0, Z0), (x + 0.2, y1, z0), m, lab))
-        prims.append(_box((x - 0.2, y0, z1), (x + 0.2, y1, Z1), m, lab))
+        prims.append(box_between((x - 0.2, -W, Z0), (x + 0.2, y0, Z1), m, lab))
+        prims.append(box_between((x - 0.2, y1, Z0), (x + 0.2, W, Z1), m, lab))
+        prims.append(box_between((x - 0.2, y0, Z0), (x + 0.2, y1, z0), m, lab))
+        prims.append(box_between((x - 0.2, y0, z1), (x + 0.2, y1, Z1), m, lab))
     return prims
 
 
@@ -68,21 +61,16 @@ def _over_under() -> list[Primitive]:
     prims = []
     for k, x in enumerate(np.arange(14.0, 176.0, 14.0)):
         if k % 2 == 0:  # floor block up to 3.5 m above the floor: fly over
-            prims.append(_box((x - 1.0, -W, Z0), (x + 1.0, W, Z0 + 3.5), "wood", "probe_block"))
+            prims.append(
+                box_between((x - 1.0, -W, Z0), (x + 1.0, W, Z0 + 3.5), "wood", "probe_block")
+            )
         else:  # ceiling block down to 1.0 m above the floor's line height: fly under
-            prims.append(_box((x - 1.0, -W, Z0 + 3.0), (x + 1.0, W, Z1), "wood", "probe_block"))
+            prims.append(
+                box_between((x - 1.0, -W, Z0 + 3.0), (x + 1.0, W, Z1), "wood", "probe_block")
+            )
         if k % 3 == 2:
             for y in (-5.0, 5.0):
-                prims.append(
-                    Primitive(
-                        "cylinder",
-                        (float(x + 7.0), y, (Z0 + Z1) / 2),
-                        (0.5, (Z1 - Z0) / 2),
-                        (0.0, 0.0, 0.0),
-                        "concrete",
-                        "probe_column",
-                    )
-                )
+                prims.append(post(x + 7.0, y, Z0, Z1, 0.5, "concrete", "probe_column"))
     return prims
 
 
@@ -93,16 +81,7 @@ def _forest() -> list[Primitive]:
         for y in np.arange(-6.0, 6.1, 3.0):
             px, py = x + rng.uniform(-1.5, 1.5), y + rng.uniform(-0.7, 0.7)
             r = rng.uniform(0.25, 0.6)
-            prims.append(
-                Primitive(
-                    "cylinder",
-                    (float(px), float(py), (Z0 + Z1) / 2),
-                    (float(r), (Z1 - Z0) / 2),
-                    (0.0, 0.0, 0.0),
-                    "bark",
-                    "probe_tree",
-                )
-            )
+            prims.append(post(px, py, Z0, Z1, r, "bark", "probe_tree"))
     return prims
 
 
