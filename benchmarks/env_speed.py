@@ -23,6 +23,7 @@ from collections import defaultdict
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from timing import wrap_timer  # noqa: E402  (benchmarks/timing.py, beside this script)
 
 from mavca import collide, envs, render  # noqa: E402
 from mavca.envs import TeleopEnv  # noqa: E402
@@ -72,26 +73,12 @@ def bench(scenario: str, image_size: tuple[int, int], with_depth: bool, steps: i
     }
 
 
-def _timed(owner: object, name: str, totals: dict[str, float], key: str) -> None:
-    """Wrap owner.name so that its wall time adds up in totals[key]."""
-    original = getattr(owner, name)
-
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            totals[key] += time.perf_counter() - t0
-
-    setattr(owner, name, wrapper)
-
-
 def bench_resets(n: int, image_size: tuple[int, int] = (36, 64)) -> dict:
     """Median cost of env.reset() with a new training corridor, and its parts [ms]."""
     totals: dict[str, float] = defaultdict(float)
-    _timed(envs, "make_world", totals, "generate")
-    _timed(render.Renderer, "load_world", totals, "load")
-    _timed(collide, "Collider", totals, "collider")
+    wrap_timer(envs, "make_world", totals, "generate")
+    wrap_timer(render.Renderer, "load_world", totals, "load")
+    wrap_timer(collide, "Collider", totals, "collider")
     env = TeleopEnv(scenario="train", image_size=image_size)
     env.reset(seed=0)  # client start-up and first textures
     walls, cpus, parts = [], [], defaultdict(list)

@@ -18,7 +18,7 @@ import numpy as np
 from mavca import paper
 from mavca.baseline import APFCATF
 from mavca.envs import TeleopEnv
-from mavca.evaluation import load_policy, policy_image_size
+from mavca.evaluation import fly_trial, load_policy, policy_image_size
 from mavca.worlds import make_world
 from mavca.worlds.probes import PROBES, probe_world
 
@@ -26,23 +26,14 @@ SETTLE_S = 20.0  # e_p is averaged after this time (the start offset has been re
 
 
 def fly(world, method: str, model, v_d: float, seed: int) -> dict:  # noqa: ANN001
-    """One noisy trial; success and the e_p trace."""
+    """One noisy trial (`evaluation.fly_trial`); success and the e_p trace."""
     size = policy_image_size(model) if method == "sac" else paper.IMAGE_SIZE
     env = TeleopEnv(v_d=v_d, image_size=size, with_depth=method == "apf", world=world)
-    obs, info = env.reset(seed=seed)
-    apf = APFCATF()
-    e_p, done = [], False
-    while not done:
-        if method == "sac":
-            action = model.predict(obs, deterministic=True)[0]
-        else:
-            action = apf.act(obs, info)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-        e_p.append(float(np.linalg.norm(info["position"] - info["reference"])))
+    fields, traj = fly_trial(env, model if method == "sac" else APFCATF(), seed)
     env.close()
-    ok = not (info["collision"] or info["deviation_exceeded"])
-    return {"success": ok, "e_p": e_p, "x": float(info["position"][0])}
+    e_p = np.linalg.norm(traj["p"] - traj["p_r"], axis=1)[1:]  # after each step
+    ok = not (fields["collision"] or fields["deviation_exceeded"])
+    return {"success": ok, "e_p": e_p.tolist(), "x": fields["x_final"]}
 
 
 def main() -> None:

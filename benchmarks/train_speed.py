@@ -36,6 +36,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from timing import wrap_timer  # benchmarks/timing.py, beside this script
 
 from mavca import train as T
 from mavca.policy import DepthEncoder
@@ -87,20 +88,6 @@ def _untrained_encoder(profile: Profile) -> DepthEncoder:
     )
 
 
-def _wrap_timer(obj: object, name: str, totals: dict[str, float], key: str) -> None:
-    """Replace obj.name by a wrapper that adds its wall time to totals[key]."""
-    original = getattr(obj, name)
-
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            totals[key] += time.perf_counter() - t0
-
-    setattr(obj, name, wrapper)
-
-
 def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict:  # noqa: ANN001
     """A short SAC run of a profile; env steps/s and the share of wall time per activity."""
     profile = load_profile(name)
@@ -126,10 +113,10 @@ def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict: 
     if profile.pretrained:
         th.manual_seed(profile.seed)  # the same untrained encoder in every run
         venv = EncodeObservations(inner, _untrained_encoder(profile))
-        _wrap_timer(venv, "encode", totals, "encoder")
+        wrap_timer(venv, "encode", totals, "encoder")
     model = T._new_model(profile, venv)
-    _wrap_timer(model, "predict", totals, "policy")
-    _wrap_timer(model, "train", totals, "gradient")
+    wrap_timer(model, "predict", totals, "policy")
+    wrap_timer(model, "train", totals, "gradient")
     learning_at: list[float] = []
 
     class _Marker(BaseCallback):
