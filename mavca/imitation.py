@@ -178,7 +178,9 @@ def fit_actor(
     return losses
 
 
-TRANSITION_KEYS = ("obs", "next_obs", "executed", "reward", "terminated", "truncated")
+TRANSITION_KEYS = ("obs", "next_obs", "executed", "reward", "terminated", "truncated", "label")
+# what SAC's replay buffer takes of them ("label", the expert's action, feeds the BC term)
+BUFFER_KEYS = TRANSITION_KEYS[:-1]
 
 
 def warm_start(
@@ -306,13 +308,23 @@ def _transitions(data: dict, obs: np.ndarray, next_obs: np.ndarray) -> dict[str,
         "reward": data["reward"].astype(np.float32),
         "terminated": data["terminated"].astype(bool),
         "truncated": data["truncated"].astype(bool),
+        "label": data["action"].astype(np.float32),
     }
+
+
+def load_labels(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(features, expert actions) of every warm-start transition, for the BC term of
+    `mavca.train.BCRegularizedSAC`."""
+    with np.load(path) as z:
+        if "label" not in z.files:
+            raise ValueError(f"{path} holds no expert labels (made before they were saved)")
+        return z["obs"], z["label"]
 
 
 def fill_replay_buffer(model, path: str | Path) -> int:  # noqa: ANN001
     """Add the warm start's transitions to an SB3 model's replay buffer; returns how many."""
     with np.load(path) as z:
-        t = {k: z[k] for k in TRANSITION_KEYS}
+        t = {k: z[k] for k in BUFFER_KEYS}
     buffer = model.replay_buffer
     n_envs = buffer.n_envs
     n = len(t["reward"]) // n_envs * n_envs

@@ -260,6 +260,9 @@ class WarmStartArgs(_Section):
     """the actor's log std after the fit (state-independent), where SAC starts from"""
     critic_warmup_steps: int
     """critic-only gradient steps on the warm-start transitions before SAC starts"""
+    bc_weight: float
+    """weight of the behaviour-cloning term in SAC's actor loss while fine-tuning, on the warm
+    start's expert-labelled states (mavca.train.BCRegularizedSAC; 0: plain SAC)"""
     workers: int
     """processes that fly the warm-start episodes"""
 
@@ -268,6 +271,8 @@ class WarmStartArgs(_Section):
             _positive(getattr(self, key), f"warm_start.{key}")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
+        if not self.bc_weight >= 0.0:
+            raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
         if not 0.0 < self.speeds[0] <= self.speeds[1]:
             raise ValueError(f"warm_start.speeds must be 0 < lo <= hi, got {self.speeds}")
 

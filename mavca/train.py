@@ -167,6 +167,91 @@ def export_pixel_policy(
     return pixel
 
 
+class BCRegularizedSAC(SAC):
+    """SAC whose actor loss also keeps the actor near the expert, as TD3+BC does (Fujimoto &
+    Gu 2021), so that fine-tuning from a warm start cannot drift far from it on a critic that
+    is still poor:
+
+        L_pi = (alpha log pi(a|s) - min_i Q_i(s, a)) / mean|Q| + w * ||mu(s_e) - a_e||^2
+
+    (s, a ~ the replay buffer; (s_e, a_e) ~ the warm start's expert-labelled states, a batch of
+    the same size). Dividing by the batch's mean |Q| makes w independent of the reward scale;
+    w = 0.4 is TD3+BC's alpha = 2.5. The critic and the entropy coefficient learn as in SAC.
+    Without demonstrations (or with w = 0) it is SAC.
+    """
+
+    bc_weight: float = 0.0
+    demo_obs: th.Tensor | None = None
+    demo_labels: th.Tensor | None = None
+
+    def set_demonstrations(self, obs: np.ndarray, labels: np.ndarray, weight: float) -> None:
+        self.demo_obs = th.as_tensor(obs, dtype=th.float32, device=self.device)
+        self.demo_labels = th.as_tensor(labels, dtype=th.float32, device=self.device)
+        self.bc_weight = float(weight)
+
+    def _excluded_save_params(self) -> list[str]:  # the demonstrations live in transitions.npz
+        return [*super()._excluded_save_params(), "demo_obs", "demo_labels"]
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self.demo_obs is None or self.bc_weight <= 0.0:
+            return super().train(gradient_steps, batch_size)
+        from stable_baselines3.common.utils import polyak_update
+
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        losses: dict[str, list[float]] = {"actor": [], "critic": [], "bc": [], "ent_coef": []}
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            if self.ent_coef_optimizer is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                ent_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                self.ent_coef_optimizer.zero_grad()
+                ent_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            losses["ent_coef"].append(float(ent_coef))
+
+            with th.no_grad():
+                next_a, next_logp = self.actor.action_log_prob(data.next_observations)
+                next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
+                next_q = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_logp.reshape(
+                    -1, 1
+                )
+                target = data.rewards + (1 - data.dones) * self.gamma * next_q
+            qs = self.critic(data.observations, data.actions)
+            critic_loss = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            q_pi = th.min(th.cat(self.critic(data.observations, actions_pi), dim=1), dim=1)[0]
+            scale = q_pi.abs().mean().detach().clamp(min=1e-6)
+            idx = th.randint(len(self.demo_obs), (batch_size,), device=self.device)
+            mean_action = self.actor(self.demo_obs[idx], deterministic=True)
+            bc_loss = th.nn.functional.mse_loss(mean_action, self.demo_labels[idx])
+            actor_loss = (ent_coef * log_prob.squeeze(1) - q_pi).mean() / scale
+            actor_loss = actor_loss + self.bc_weight * bc_loss
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            for key, value in (("actor", actor_loss), ("critic", critic_loss), ("bc", bc_loss)):
+                losses[key].append(float(value.item()))
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in losses.items():
+            self.logger.record(
+                f"train/{key}_loss" if key != "ent_coef" else "train/ent_coef",
+                float(np.mean(values)),
+            )
+
+
 # --- Callbacks ---------------------------------------------------------------------------
 
 
@@ -327,11 +412,11 @@ def latest_checkpoint(ckpt_dir: Path) -> dict | None:
     return record
 
 
-def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, device: str) -> SAC:
+def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, profile: Profile) -> SAC:
     """The model and replay buffer latest.json names; ValueError naming the file that fails."""
     path = ckpt_dir / latest["model"]
     try:
-        model = SAC.load(path, env=venv, device=device)
+        model = model_class(profile).load(path, env=venv, device=profile.device)
         path = ckpt_dir / latest["buffer"]
         model.load_replay_buffer(path)
     except Exception as err:  # SB3 raises whatever the damaged bytes trigger
@@ -459,7 +544,7 @@ def train(
         encoder = load_depth_encoder(encoder_path)
         venv = EncodeObservations(venv, encoder)
     if latest is not None:
-        model = _load_checkpoint(ckpt_dir, latest, venv, profile.device)
+        model = _load_checkpoint(ckpt_dir, latest, venv, profile)
     else:
         model = _new_model(profile, venv)
     first_step = model.num_timesteps
@@ -468,6 +553,12 @@ def train(
     )
     if warm and latest is None:
         _apply_warm_start(model, out_dir, profile)
+    if isinstance(model, BCRegularizedSAC) and profile.warm_start.bc_weight > 0:
+        from mavca.imitation import load_labels
+
+        model.set_demonstrations(
+            *load_labels(out_dir / "transitions.npz"), profile.warm_start.bc_weight
+        )
 
     callbacks = [
         AtomicCheckpoint(ckpt_dir, profile.checkpoint_freq),
@@ -572,12 +663,18 @@ def _write_train_info(
     write_atomic(path, json.dumps(info, indent=1))
 
 
+def model_class(profile: Profile) -> type[SAC]:
+    """BCRegularizedSAC when the warm start asks for a BC term while fine-tuning, else SAC."""
+    ws = profile.warm_start
+    return BCRegularizedSAC if ws is not None and ws.bc_weight > 0 else SAC
+
+
 def _new_model(profile: Profile, venv: VecEnv) -> SAC:
     if profile.pretrained:
         policy, kwargs = "MlpPolicy", {"net_arch": list(profile.policy.net_arch)}
     else:
         policy, kwargs = pixel_policy(profile)
-    model = SAC(
+    model = model_class(profile)(
         policy,
         venv,
         policy_kwargs=kwargs,

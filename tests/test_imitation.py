@@ -27,6 +27,7 @@ WARM = {
     "bc_learning_rate": 1.0e-3,
     "log_std": -2.0,
     "critic_warmup_steps": 5,
+    "bc_weight": 0.4,
     "workers": 1,
 }
 
@@ -87,3 +88,34 @@ def _eval_rows(out):
 def test_warm_start_needs_the_pretrained_extractor():
     with pytest.raises(ValueError, match="warm_start"):
         _profile(beta=1.5)
+
+
+def test_bc_term_pulls_the_actor_to_the_expert_labels_and_is_not_saved(tmp_path):
+    from mavca.train import BCRegularizedSAC
+
+    def fitted(weight: float) -> float:
+        model = BCRegularizedSAC(
+            "MlpPolicy",
+            "Pendulum-v1",
+            policy_kwargs={"net_arch": [32, 32]},
+            seed=0,
+            learning_starts=0,
+            batch_size=64,
+            buffer_size=500,
+        )
+        model.learn(200)  # fills the buffer (and trains as SAC: no demonstrations yet)
+        rng = np.random.default_rng(0)
+        obs = rng.normal(size=(256, 3)).astype(np.float32)
+        labels = np.full((256, 1), 0.8, np.float32)
+        model.set_demonstrations(obs, labels, weight)
+        model.train(gradient_steps=300, batch_size=64)
+        with th.no_grad():
+            mean = model.actor(th.as_tensor(obs), deterministic=True).numpy()
+        model.save(tmp_path / f"m{weight}.zip")
+        return float(np.mean((mean - labels) ** 2)), model
+
+    err_bc, model = fitted(50.0)
+    err_sac, _ = fitted(0.0)
+    assert err_bc < 0.01 < err_sac
+    loaded = BCRegularizedSAC.load(tmp_path / "m50.0.zip")
+    assert loaded.demo_obs is None  # the demonstrations stay in transitions.npz

@@ -5,7 +5,7 @@
 # privileged expert (warm_start: demonstrations, DAgger; mavca.imitation) and SAC fine-tunes it.
 name: cpu
 seed: 0
-total_steps: 10000              # SAC fine-tuning after the warm start; best held-out checkpoint shipped
+total_steps: 15000              # SAC fine-tuning after the warm start; best held-out checkpoint shipped
 torch_threads: 1
 device: cpu                     # torch device of the SAC networks: cpu | cuda | auto
 checkpoint_freq: 5000
@@ -77,6 +77,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   bc_learning_rate: 1.0e-3
   log_std: -2.0                 # SAC starts from a narrow policy around the fitted mean
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
+  bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   workers: 2
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
