@@ -328,3 +328,87 @@ def training_curves(progress, evals=None) -> Figure:
         ax.set_xlabel("env steps")
     fig.tight_layout()
     return fig
+
+
+def across_seeds(stats, paper_table=None) -> Figure:
+    """Across training seeds, per speed: left, each seed's mean SR (dots), the across-seed mean
+    and APF-CATF's with their intervals, the paper's SAC / APF-CATF as hollow squares; right,
+    P(policy > APF-CATF) with its interval (0.5: no better, no worse).
+
+    `stats`: `seeds.across_seeds`; `paper_table`: `tables.load_paper_table()` or None.
+    """
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(9.5, 3.6), gridspec_kw={"width_ratios": [1.6, 1]}
+    )
+    speeds = sorted(set(stats.v_d))
+    x = {v: i for i, v in enumerate(speeds)}
+    offset = {"sac": -0.12, "apf": 0.12}
+
+    def at(rows, method):
+        return np.array([x[v] + offset[method] for v in rows.v_d])
+
+    def bars(ax, rows, method, label, shift=0.0, **kw):
+        value, lo, hi = (rows[c].to_numpy(float) for c in ("value", "lo", "hi"))
+        ax.errorbar(
+            at(rows, method) + shift,
+            value,
+            yerr=[value - lo, hi - value],
+            capsize=4,
+            color=METHOD_COLORS[method],
+            ls="none",
+            label=label,
+            **kw,
+        )
+
+    seed_rows = stats[stats.statistic == "seed_SR"]
+    jitter = np.linspace(-0.05, 0.05, max(seed_rows.training_seed.nunique(), 1))
+    for j, (_, rows) in enumerate(seed_rows.groupby("training_seed")):
+        left.plot(
+            at(rows, "sac") + jitter[j] - 0.1,
+            rows.value.to_numpy(float),
+            "o",
+            ms=4,
+            alpha=0.7,
+            color=METHOD_COLORS["sac"],
+            label="policy, each seed" if j == 0 else None,
+        )
+    means = stats[stats.statistic == "mean_SR"]
+    bars(left, means[means.method == "sac"], "sac", "policy, across-seed mean", marker="D")
+    bars(left, means[means.method == "apf"], "apf", "APF-CATF (one run)", marker="D")
+    if paper_table is not None:
+        paper_mean = paper_table.groupby(["method", "v_d"]).SR.mean()
+        for method in ("sac", "apf"):
+            ps = [v for v in speeds if (method, v) in paper_mean.index]
+            left.plot(
+                [x[v] + offset[method] + 0.07 for v in ps],
+                [paper_mean[(method, v)] for v in ps],
+                "s",
+                mfc="none",
+                ms=8,
+                mew=1.6,
+                color=METHOD_COLORS[method],
+                label={"sac": "SAC (paper)", "apf": "APF-CATF (paper)"}[method],
+            )
+    left.set_ylabel("mean SR over the scenarios")
+    left.set_ylim(-0.03, 1.03)
+    left.legend(fontsize=7, loc="upper right")
+    poi = stats[stats.statistic == "P_improvement"]
+    if len(poi):
+        bars(right, poi, "sac", None, shift=-offset["sac"], marker="o")
+    else:
+        right.text(0.5, 0.5, "no APF-CATF rows", ha="center", transform=right.transAxes)
+    right.axhline(0.5, color="0.5", lw=1, ls="--")
+    right.set_ylabel("P(policy > APF-CATF)")
+    right.set_ylim(-0.03, 1.03)
+    for ax in (left, right):
+        ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
+        ax.set_xlim(-0.5, len(speeds) - 0.5)
+        ax.set_xlabel("requested speed v_d [m/s]")
+    n = seed_rows.training_seed.nunique()
+    level = 100 * stats.attrs.get("level", 0.95)
+    fig.suptitle(
+        f"Across {n} training seed{'s' if n != 1 else ''} ({level:g} % bootstrap intervals)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
