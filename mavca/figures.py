@@ -373,8 +373,8 @@ def across_seeds(stats, paper_table=None) -> Figure:
             label="policy, each seed" if j == 0 else None,
         )
     means = stats[stats.statistic == "mean_SR"]
-    bars(left, means[means.method == "sac"], "sac", "policy, across-seed mean", marker="D")
-    bars(left, means[means.method == "apf"], "apf", "APF-CATF (one run)", marker="D")
+    bars(left, means[means.method == "sac"], "sac", "policy (ours), across-seed mean", marker="D")
+    bars(left, means[means.method == "apf"], "apf", "APF-CATF (ours, one run)", marker="D")
     if paper_table is not None:
         paper_mean = paper_table.groupby(["method", "v_d"]).SR.mean()
         for method in ("sac", "apf"):
@@ -391,7 +391,7 @@ def across_seeds(stats, paper_table=None) -> Figure:
             )
     left.set_ylabel("mean SR over the scenarios")
     left.set_ylim(-0.03, 1.03)
-    left.legend(fontsize=7, loc="upper right")
+    left.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25))
     poi = stats[stats.statistic == "P_improvement"]
     if len(poi):
         bars(right, poi, "sac", None, shift=-offset["sac"], marker="o")
@@ -399,6 +399,7 @@ def across_seeds(stats, paper_table=None) -> Figure:
         right.text(0.5, 0.5, "no APF-CATF rows", ha="center", transform=right.transAxes)
     right.axhline(0.5, color="0.5", lw=1, ls="--")
     right.set_ylabel("P(policy > APF-CATF)")
+    right.set_title("dashed: 0.5, neither better", fontsize=8)
     right.set_ylim(-0.03, 1.03)
     for ax in (left, right):
         ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])

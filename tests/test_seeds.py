@@ -31,8 +31,13 @@ def write_results(folder: Path, method: str, cells: dict[tuple[str, float], list
     for (scenario, v_d), group in table.groupby(["scenario", "v_d"]):
         group.to_csv(evaluation.results_path(folder, method, scenario, v_d), index=False)
         manifest.append(
-            {"method": method, "scenario": scenario, "v_d": v_d, "config": "test",
-             "seeds": [int(k) for k in group.seed]}  # fmt: skip
+            {
+                "method": method,
+                "scenario": scenario,
+                "v_d": v_d,
+                "config": "test",
+                "seeds": [int(k) for k in group.seed],
+            }
         )
     (folder / evaluation.MANIFEST).write_text(json.dumps({"cells": manifest}))
 
@@ -155,8 +160,9 @@ def test_a_seed_that_lacks_a_cell_is_an_error(tmp_path):
 def test_writers_and_figure(results, tmp_path):
     from mavca import figures, tables
 
-    table = seeds.across_seeds(seeds.load_seed_results(results), seeds.load_baseline(results),
-                               n_boot=200, reps=50)  # fmt: skip
+    table = seeds.across_seeds(
+        seeds.load_seed_results(results), seeds.load_baseline(results), n_boot=200, reps=50
+    )
     paths = seeds.write_tables(table, tmp_path / "out", tables.load_paper_table())
     back = pd.read_csv(paths[0])
     assert list(back.columns) == list(seeds.COLUMNS) and len(back) == len(table)
