@@ -11,7 +11,9 @@ start offset y_n and the jerk noise are fixed by the seed. Each trial leaves
 
 A rerun skips the seeds already in the CSV. Trials run in worker processes (spawn/forkserver,
 each with its own env and hence its own pybullet client) when `workers > 1`; a script that
-does so needs the usual `if __name__ == "__main__":` guard (notebooks do not).
+does so needs the usual `if __name__ == "__main__":` guard (notebooks do not). With
+`backend="ray"` each trial is a Ray task instead (a local instance of `workers` CPUs, or the
+cluster at `ray_address`); rows are merged the same way, so the results are the same rows.
 
 >>> df = run_trials("apf", "PG", 3.5, n_trials=10, workers=2)
 >>> metrics.summarize(df)[["SR", "S_DOD", "ACE"]]
@@ -41,6 +43,7 @@ from mavca import metrics, paper
 from mavca.atomic import atomic_open, atomic_path, savez_atomic, write_atomic
 
 METHODS = ("apf", "sac")
+BACKENDS = ("process", "ray")  # how trials run: worker processes here, or Ray tasks
 DEFAULT_OUT_DIR = Path(__file__).resolve().parents[1] / "data" / "results"
 COLUMNS = (
     "method",
@@ -79,6 +82,7 @@ class TrialSpec:
     out_dir: str
     d_opt: float
     config: str
+    save_trajectory: bool = True
 
     @property
     def group(self) -> tuple[str, str, float]:
@@ -106,6 +110,13 @@ def check_scenario(scenario: str) -> str:
     if scenario not in valid:
         raise ValueError(f"unknown evaluation scenario {scenario!r}; valid: {valid}")
     return scenario
+
+
+def check_backend(backend: str) -> str:
+    """ "process" (multiprocessing, needs no Ray) or "ray", or ValueError naming them."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    return backend
 
 
 def check_speed(v_d: float) -> float:
@@ -228,7 +239,8 @@ def read_results(
 
 def read_manifest(out_dir: str | Path) -> list[dict]:
     """The cells of the current evaluation in `out_dir`: method label, scenario, v_d, config
-    fingerprint and trial seeds, as `run_grid` last recorded them ([] when none)."""
+    fingerprint and trial seeds, as `run_grid` last recorded them ([] when none); a cell flown
+    without trajectory files says `"trajectories": false`."""
     path = Path(out_dir) / MANIFEST
     if not path.exists():
         return []
@@ -238,6 +250,8 @@ def read_manifest(out_dir: str | Path) -> list[dict]:
             c["v_d"] = float(c["v_d"])
             c["seeds"] = [int(k) for k in c["seeds"]]
             str(c["method"]), str(c["scenario"]), str(c["config"])
+            if not isinstance(c.get("trajectories", True), bool):
+                raise TypeError(f"trajectories={c['trajectories']!r} is not true or false")
     except (ValueError, KeyError, TypeError) as err:
         raise ValueError(
             f"{path}: not a results manifest ({err}); run the evaluation again"
@@ -297,12 +311,16 @@ def load_results(out_dir: str | Path | None = None) -> pd.DataFrame:
 
 
 def result_files(out_dir: str | Path) -> list[Path]:
-    """Every file of the current evaluation: the manifest, its CSVs and trajectories."""
+    """Every file of the current evaluation: the manifest, its CSVs and trajectories (of the
+    cells flown with them)."""
     out = Path(out_dir)
     files = [out / MANIFEST]
     for c in read_manifest(out):
         files.append(results_path(out, c["method"], c["scenario"], c["v_d"]))
-        files += [trajectory_path(out, c["method"], c["scenario"], c["v_d"], k) for k in c["seeds"]]
+        if c.get("trajectories", True):
+            files += [
+                trajectory_path(out, c["method"], c["scenario"], c["v_d"], k) for k in c["seeds"]
+            ]
     return files
 
 
@@ -454,16 +472,18 @@ def _compact(a: np.ndarray) -> np.ndarray:
 
 
 def run_spec(spec: TrialSpec) -> dict[str, Any]:
-    """Fly one trial, save its trajectory, return its CSV row (run in a worker or in-process)."""
+    """Fly one trial, save its trajectory (unless the spec says not to), return its CSV row
+    (run in a worker process, a Ray task or in-process)."""
     env, controller = _env_and_controller(spec)
     try:
         fields, traj = fly_trial(env, controller, spec.seed)
     except BaseException:
         _drop_cache()  # a half-flown env is never reused by the next trial
         raise
-    target = trajectory_path(spec.out_dir, spec.label, spec.scenario, spec.v_d, spec.seed)
-    # float32 halves what is committed; positions stay exact to ~10 um over 200 m.
-    savez_atomic(target, **{k: _compact(v) for k, v in traj.items()})
+    if spec.save_trajectory:
+        target = trajectory_path(spec.out_dir, spec.label, spec.scenario, spec.v_d, spec.seed)
+        # float32 halves what is committed; positions stay exact to ~10 um over 200 m.
+        savez_atomic(target, **{k: _compact(v) for k, v in traj.items()})
     row = dict(method=spec.label, scenario=spec.scenario, v_d=spec.v_d, trial=spec.trial)
     row.update(seed=spec.seed, d_opt=spec.d_opt, config=spec.config, **fields)
     return {k: row[k] for k in COLUMNS}
@@ -504,6 +524,9 @@ def run_trials(
     image_size: tuple[int, int] | None = None,
     progress: bool = True,
     label: str | None = None,
+    save_trajectories: bool = True,
+    backend: str = "process",
+    ray_address: str | None = None,
 ) -> pd.DataFrame:
     """N noisy trials of one (method, scenario, v_d); one row per trial (see COLUMNS).
 
@@ -511,7 +534,7 @@ def run_trials(
     model; its image size is used unless `image_size` is given, which must then match).
     label: the name of the method in the results (and their file names), e.g. "sac_cpu" to
     keep two policies apart; default `method`.
-    Seeds already in the CSV are not flown again.
+    Seeds already in the CSV are not flown again. See `run_grid` for the last three.
     """
     return run_grid(
         [method],
@@ -525,6 +548,9 @@ def run_trials(
         image_size,
         progress,
         label,
+        save_trajectories,
+        backend,
+        ray_address,
     )
 
 
@@ -540,11 +566,21 @@ def run_grid(
     image_size: tuple[int, int] | None = None,
     progress: bool = True,
     label: str | None = None,
+    save_trajectories: bool = True,
+    backend: str = "process",
+    ray_address: str | None = None,
 ) -> pd.DataFrame:
     """`run_trials` over every (method, scenario, speed), sharing one pool of workers.
 
     `label` applies to a single method only. Longest trials are started first.
+    save_trajectories: False writes no trajectory files (a row then counts as flown without
+    one); the manifest records it.
+    backend: "process" (worker processes; Ray is not imported) or "ray" (each trial a Ray
+    task of one CPU: a local instance of `workers` CPUs unless one is running in this process,
+    or the cluster at `ray_address`, whose nodes must see this repository and `out_dir` at the
+    same paths). The results are the same rows either way (only `wall_s` differs).
     """
+    check_backend(backend)
     methods = [check_method(m) for m in methods]
     scenarios = [check_scenario(s) for s in scenarios]
     speeds = [check_speed(v) for v in speeds]
@@ -570,14 +606,15 @@ def run_grid(
         sizes["sac"] = size
 
     policy_id = {"sac": policy_fingerprint(model)} if model is not None else {}
-    if model is not None and policy_path is None and workers > 1:
+    if model is not None and policy_path is None and (workers > 1 or backend == "ray"):
         # named by the weights: two runs at once write the same file, atomically
         policy_path = str(out / f".policy_for_workers_{policy_id['sac']}.zip")
         with atomic_path(policy_path) as tmp:
             model.save(tmp)
     specs, done, configs = _plan(
-        methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id
-    )
+        methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id,
+        save_trajectories,
+    )  # fmt: skip
     cells = [
         dict(
             method=m,
@@ -588,12 +625,15 @@ def run_grid(
         )
         for (m, sc, v), config in configs.items()
     ]
+    if not save_trajectories:
+        for cell in cells:
+            cell["trajectories"] = False
     with _results_lock(out):
         _update_manifest(out, cells)
     global _IN_PROCESS_MODEL
-    _IN_PROCESS_MODEL = model if workers == 1 else None
+    _IN_PROCESS_MODEL = model if workers == 1 and backend == "process" else None
     try:
-        _execute(specs, done, out, workers, progress)
+        _execute(specs, done, out, workers, progress, backend, ray_address)
     finally:
         _IN_PROCESS_MODEL = None
     names = [label] if label is not None else methods
@@ -608,13 +648,16 @@ def run_grid(
     return result.sort_values(["method", "scenario", "v_d", "trial"]).reset_index(drop=True)
 
 
-def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id):
+def _plan(
+    methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_path, policy_id,
+    save_trajectories=True,
+):  # fmt: skip
     """The trials still to fly (longest first), what is already on disk per group, and each
     group's config fingerprint.
 
     A row on disk counts as flown only if it parses, its `config` fingerprint (world geometry,
-    image size, policy weights) matches the current one and its trajectory file exists; any
-    other row is reported and flown again.
+    image size, policy weights) matches the current one and its trajectory file exists (when
+    trajectories are saved); any other row is reported and flown again.
     """
     from mavca.worlds import make_world
 
@@ -628,7 +671,7 @@ def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_
             parts = [method, metrics.world_hash(world), sizes[method], policy_id.get(method)]
             config = hashlib.sha256(repr(parts).encode()).hexdigest()[:12]
             configs[(name, scenario, v_d)] = config
-            table = _flown(out, (name, scenario, v_d), config)
+            table = _flown(out, (name, scenario, v_d), config, save_trajectories)
             done[(name, scenario, v_d)] = table
             flown = set(table.seed.astype(int))
             path = policy_path if method == "sac" else None
@@ -647,13 +690,16 @@ def _plan(methods, scenarios, speeds, n_trials, seed, out, label, sizes, policy_
                             out_dir=str(out),
                             d_opt=d_opt,
                             config=config,
+                            save_trajectory=save_trajectories,
                         )
                     )
     specs.sort(key=lambda s: -paper.i_max_for(x_max[s.scenario], s.v_d))
     return specs, done, configs
 
 
-def _flown(out: Path, group: tuple[str, str, float], config: str) -> pd.DataFrame:
+def _flown(
+    out: Path, group: tuple[str, str, float], config: str, trajectories: bool = True
+) -> pd.DataFrame:
     """The rows of a group that need not be flown again, with a warning for every other one."""
     path = results_path(out, *group)
     table, problems = read_results(path, group)
@@ -667,7 +713,7 @@ def _flown(out: Path, group: tuple[str, str, float], config: str) -> pd.DataFram
             stacklevel=4,
         )
     table = table[~stale].drop_duplicates("seed", keep="last")
-    lost = [k for k in table.seed if not trajectory_path(out, *group, k).exists()]
+    lost = [k for k in table.seed if trajectories and not trajectory_path(out, *group, k).exists()]
     if lost:
         warnings.warn(
             f"{path}: trajectories of seeds {lost} are missing; flying them again", stacklevel=4
@@ -675,7 +721,15 @@ def _flown(out: Path, group: tuple[str, str, float], config: str) -> pd.DataFram
     return table[~table.seed.isin(lost)].reset_index(drop=True)
 
 
-def _execute(specs: list[TrialSpec], done: dict, out: Path, workers: int, progress: bool) -> None:
+def _execute(
+    specs: list[TrialSpec],
+    done: dict,
+    out: Path,
+    workers: int,
+    progress: bool,
+    backend: str = "process",
+    ray_address: str | None = None,
+) -> None:
     """Fly `specs`, merging each finished row into its group's CSV.
 
     The merge re-reads the CSV under the folder's lock, so two runs that fly trials of one
@@ -697,6 +751,10 @@ def _execute(specs: list[TrialSpec], done: dict, out: Path, workers: int, progre
         bar.update(1)
 
     try:
+        if backend == "ray":
+            if specs:
+                _execute_ray(specs, record, workers, ray_address)
+            return
         if workers == 1 or len(specs) <= 1:
             with _one_torch_thread():
                 for spec in specs:
@@ -712,6 +770,71 @@ def _execute(specs: list[TrialSpec], done: dict, out: Path, workers: int, progre
                     record(pending.pop(future), future.result())
     finally:
         bar.close()
+
+
+def _execute_ray(specs: list[TrialSpec], record, workers: int, address: str | None) -> None:
+    """Each spec as a Ray task of one CPU; rows are recorded here, in the driver, as they end.
+
+    Paths are made absolute first: a Ray worker does not run in this process's directory.
+    """
+    import dataclasses
+
+    def absolute(path: str | None) -> str | None:
+        return None if path is None else str(Path(path).resolve())
+
+    with ray_session(address, workers) as ray:
+        task = ray.remote(num_cpus=1)(run_spec)
+        pending = {}
+        for spec in specs:
+            remote = dataclasses.replace(
+                spec, out_dir=absolute(spec.out_dir), policy_path=absolute(spec.policy_path)
+            )
+            pending[task.remote(remote)] = spec
+        try:
+            while pending:
+                finished, _ = ray.wait(list(pending), num_returns=1)
+                for ref in finished:
+                    record(pending.pop(ref), ray.get(ref))
+        finally:
+            for ref in pending:  # an error or Ctrl-C: what was not recorded is flown next time
+                ray.cancel(ref, force=True)
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None = None, num_cpus: int | None = None):
+    """Ray for the length of a block, yielding the `ray` module.
+
+    An instance this process already joined is used as it is and left running. Otherwise
+    `address=None` starts a local instance of `num_cpus` CPUs (None: all of them) and
+    `address="auto"` or "HOST:PORT" joins a running cluster (`ray start --head` on its
+    head node); either is shut down (left, for a cluster) when the block ends.
+    """
+    import logging
+
+    import ray
+
+    if ray.is_initialized():
+        yield ray
+        return
+    ray.init(
+        address=address,
+        num_cpus=None if address else num_cpus,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level=logging.WARNING,
+    )
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def backend_session(backend: str, address: str | None = None, num_cpus: int | None = None):
+    """`ray_session` for backend "ray" (one instance for several `run_grid` calls), nothing
+    for "process"."""
+    if check_backend(backend) == "ray":
+        return ray_session(address, num_cpus)
+    return contextlib.nullcontext()
 
 
 def summarize_results(out_dir: str | Path | None = None) -> pd.DataFrame:
