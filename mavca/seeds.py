@@ -48,7 +48,7 @@ import pandas as pd
 from rliable import library as rly
 from rliable import metrics as rlm
 
-from mavca import evaluation
+from mavca import evaluation, metrics
 from mavca.atomic import write_atomic
 from mavca.worlds import SCENARIOS
 
@@ -149,12 +149,12 @@ def cell_matrices(
 ) -> tuple[np.ndarray, np.ndarray, list]:
     """(SR, trial count, run labels) of each (run, scenario) cell at v_d, as (runs, tasks).
 
-    `run` is the column that names a run (None: every row is one run, as for APF-CATF). A run
-    that lacks a scenario is a ValueError naming the missing cells.
+    `run` is the column that names a run (None: every row is one run, as for APF-CATF). Every
+    run of `trials` must have every scenario at v_d, else a ValueError names the missing cells.
     """
+    runs = [0] if run is None else sorted(set(trials[run]))
     at = trials[np.isclose(trials.v_d, v_d)]
-    at = at.assign(_run=0 if run is None else at[run], _s=~(at.collision | at.deviation_exceeded))
-    runs = sorted(set(at._run))
+    at = at.assign(_run=0 if run is None else at[run], _s=metrics.success(at))
     cells = at.groupby(["_run", "scenario"])._s.agg(["mean", "size"])
     want = pd.MultiIndex.from_product([runs, list(scenarios)])
     missing = [c for c in want if c not in cells.index]
@@ -310,7 +310,8 @@ def across_seeds(
 
 def wide(stats: pd.DataFrame, paper: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per speed, one column per statistic as text "value [lo, hi]" (seeds: value);
-    with `paper` (tables.load_paper_table()) also the paper's mean SR of SAC and APF-CATF."""
+    with `paper` (tables.load_paper_table()) also the paper's mean SR of SAC and APF-CATF (over
+    the paper's ten scenarios, whichever scenarios `stats` covers)."""
     table = {}
     for r in stats.itertuples():
         if r.statistic == "seed_SR":

@@ -151,6 +151,9 @@ def test_a_seed_that_lacks_a_cell_is_an_error(tmp_path):
     write_results(tmp_path / "seeds" / "seed_1", "sac", {("TL1", 2.0): [1, 0, 0, 0]})
     with pytest.raises(ValueError, match="FP"):
         seeds.across_seeds(seeds.load_seed_results(tmp_path))
+    write_results(tmp_path / "seeds" / "seed_2", "sac", {("TL1", 3.0): [1], ("FP", 3.0): [1]})
+    with pytest.raises(ValueError, match=r"v_d = 2: .*\(2, 'TL1'\)"):  # seed 2 lacks 2.0 m/s
+        seeds.across_seeds(seeds.load_seed_results(tmp_path, seeds=[0, 2]))
     write_results(tmp_path, "apf", {("TL1", 2.0): [1]})
     policy = seeds.load_seed_results(tmp_path, seeds=[0])
     with pytest.raises(ValueError, match="FP"):  # APF-CATF must cover the policy's scenarios
