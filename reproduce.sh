@@ -2,6 +2,7 @@
 # Reproduce the study end to end, or run the tests.
 #
 #   ./reproduce.sh [--profile smoke|cpu|paper] [--retrain] [--only STAGE]   run the pipeline
+#                  [--backend process|ray] [--address ADDR]    training seeds and trials on Ray
 #   ./reproduce.sh test [PYTEST_ARGS...]                                    run the test suite
 #
 # Both first make sure .venv matches environment.lock (created when missing or stale; the

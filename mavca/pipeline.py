@@ -1,6 +1,7 @@
 """The reproduction pipeline: five papermill-executed notebooks, one profile, skipped when fresh.
 
     python -m mavca.pipeline [--profile smoke|cpu|paper] [--retrain] [--only STAGE]
+                             [--backend process|ray] [--address ADDR]
 
 Each stage is a notebook in notebooks/ executed with the parameters of the profile's `pipeline`
 section (mavca/profiles/<profile>.yaml). A stage is skipped only when it is current: its stamp
@@ -11,6 +12,10 @@ hash the stamp recorded. Anything else re-runs it, with a one-line reason. The e
 notebooks/executed/<profile>/; a failed one is kept beside it as <stage>.failed.ipynb. Outputs
 go to data/*/<profile>/ and figures/<profile>/. Before any stage runs, `preflight` checks that
 the outputs can be written and that the policy the evaluation needs is there.
+
+`--backend ray` runs the training seeds (01) and the evaluation trials (02) as Ray tasks
+(mavca.sweep), on a local instance or the cluster at `--address`. The results are the same
+rows as with the default "process", so the backend is not part of a stage's key.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ DEPENDS = {
     "03_tables": ("02_evaluate",),
     "04_figures": ("01_train", "02_evaluate"),
 }
+# Parameters that say how a stage runs, not what it produces: left out of its key.
+RUNTIME_PARAMETERS = ("backend", "address")
 # What each stage must leave behind, per folder of `paths` (02's results are listed by
 # `evaluation.result_files`: the manifest, its CSVs and every trial's trajectory).
 OUTPUTS = {
@@ -105,9 +112,18 @@ def _rel(path: Path) -> str:
 
 
 def stage_parameters(
-    profile: str, stage: str, retrain: bool = False, out_root: str | Path = ROOT
+    profile: str,
+    stage: str,
+    retrain: bool = False,
+    out_root: str | Path = ROOT,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> dict:
-    """The notebook parameters of one stage: the profile's values plus the output paths."""
+    """The notebook parameters of one stage: the profile's values plus the output paths.
+
+    A stage that declares `backend` gets `backend` (default: the profile's
+    pipeline.evaluate.backend, else "process") and `address`.
+    """
     spec = load_profile(check_profile_name(profile))
     import papermill as pm
 
@@ -123,6 +139,12 @@ def stage_parameters(
     params.update(where, profile=profile)
     if stage == "01_train":
         params["retrain"] = bool(retrain) or bool(params.get("retrain", False))
+    if "backend" in declared:
+        from mavca.evaluation import check_backend
+
+        default = spec.pipeline.evaluate.get("backend", "process")
+        params["backend"] = check_backend(backend or default)
+        params["address"] = address
     return params
 
 
@@ -136,10 +158,12 @@ def _sources_hash() -> str:
 
 
 def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path) -> str:
-    """The hash that decides whether a stage is up to date."""
+    """The hash that decides whether a stage is up to date (how it runs is not part of it:
+    RUNTIME_PARAMETERS)."""
     h = hashlib.sha256()
     h.update((ROOT / "notebooks" / f"{stage}.ipynb").read_bytes())
-    h.update(json.dumps(params, sort_keys=True).encode())
+    made = {k: v for k, v in params.items() if k not in RUNTIME_PARAMETERS}
+    h.update(json.dumps(made, sort_keys=True).encode())
     h.update(sources.encode())
     for dep in DEPENDS[stage]:
         stamp = stamps / f"{dep}.json"
@@ -148,15 +172,20 @@ def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path
 
 
 def stage_outputs(stage: str, where: dict[str, Path]) -> list[Path]:
-    """The files a finished stage must have left (its executed notebook included)."""
+    """The files a finished stage must have left (its executed notebook included), and the
+    training seeds' models (01) and results (02) that are there (mavca.sweep's folders)."""
     files = [where["executed"] / f"{stage}.ipynb"]
     for folder, names in OUTPUTS[stage].items():
         files += [where[folder] / name for name in names]
+    if stage == "01_train":
+        for seed_dir in sorted(where["models"].glob("seeds/seed_*")):
+            files += [seed_dir / name for name in OUTPUTS[stage]["models"]]
     if stage == "02_evaluate":
         from mavca import evaluation
 
-        with contextlib.suppress(ValueError):  # an unreadable manifest: its stage is stale
-            files += evaluation.result_files(where["results"])
+        for out in [where["results"], *sorted(where["results"].glob("seeds/seed_*"))]:
+            with contextlib.suppress(ValueError):  # an unreadable manifest: its stage is stale
+                files += evaluation.result_files(out)
         files.append(where["results"] / "manifest.json")
     return list(dict.fromkeys(files))
 
@@ -227,11 +256,13 @@ def run(
     retrain: bool = False,
     only: str | None = None,
     out_root: str | Path = ROOT,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> list[str]:
     """Run the stages of a profile in order, skipping those that are current.
 
     Returns the stages that ran (not skipped). A stage whose notebook raises stops the run
-    with a `StageError`.
+    with a `StageError`. backend, address: how 01 and 02 run (see `stage_parameters`).
     """
     check_profile_name(profile)
     stages = [check_stage(only)] if only else list(STAGES)
@@ -242,7 +273,7 @@ def run(
     sources = _sources_hash()
     t_start = time.time()
     for stage in stages:
-        params = stage_parameters(profile, stage, retrain, base)
+        params = stage_parameters(profile, stage, retrain, base, backend, address)
         key = stage_key(profile, stage, params, sources, where["stamps"])
         reason = stale_reason(stage, key, where, base)
         if reason is None:
@@ -331,6 +362,15 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--only", default=None, help=f"run one stage: {', '.join(STAGES)}")
     parser.add_argument(
+        "--backend",
+        default=None,
+        help="how training seeds and trials run: process or ray "
+        "(default: the profile's pipeline.evaluate.backend)",
+    )
+    parser.add_argument(
+        "--address", default=None, help='backend ray: a cluster to join ("auto" or HOST:PORT)'
+    )
+    parser.add_argument(
         "--out-root",
         default=str(ROOT),
         help="where data/, figures/ are written (relative: to the current directory)",
@@ -341,9 +381,14 @@ def main(argv: list[str] | None = None) -> None:
         check_profile_name(args.profile)
         if args.only:
             check_stage(args.only)
+        if args.backend is not None:
+            from mavca.evaluation import check_backend
+
+            check_backend(args.backend)
     except ValueError as err:
         parser.error(str(err))
-    run(args.profile, args.retrain, args.only, resolve_out_root(args.out_root))
+    out_root = resolve_out_root(args.out_root)
+    run(args.profile, args.retrain, args.only, out_root, args.backend, args.address)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,17 @@ VEC_ENVS = ("dummy", "subproc")
 DRIVERS = (*ENCODER_DRIVERS, "separate")  # "separate": one encoder each (SB3's default)
 
 
+def check_training_seeds(seeds: Any, name: str = "training_seeds") -> tuple[int, ...]:
+    """A list of distinct training seeds (integers >= 0, possibly none), or ValueError."""
+    if not isinstance(seeds, list | tuple) or not all(
+        isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds
+    ):
+        raise ValueError(f"{name} must be a list of integers >= 0, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"{name} lists a seed more than once: {list(seeds)}")
+    return tuple(int(k) for k in seeds)
+
+
 def check_profile_name(name: str) -> str:
     """Return the name of a shipped profile, or raise ValueError naming the valid ones."""
     if name not in PROFILE_NAMES:
@@ -294,6 +305,16 @@ class PipelineArgs(_Section):
     """notebooks/03_tables"""
     figures: dict[str, Any] = field(default_factory=dict)
     """notebooks/04_figures"""
+
+    def check(self) -> None:
+        for stage in ("train", "evaluate"):
+            section = getattr(self, stage)
+            if "training_seeds" in section:
+                check_training_seeds(section["training_seeds"], f"pipeline.{stage}.training_seeds")
+        if "backend" in self.evaluate:
+            from mavca.evaluation import BACKENDS
+
+            _choice(self.evaluate["backend"], BACKENDS, "pipeline.evaluate.backend")
 
 
 @dataclass(frozen=True)

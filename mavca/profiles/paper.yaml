@@ -52,8 +52,9 @@ pretrain: null
 # Notebook parameters of ./reproduce.sh --profile paper (mavca.pipeline): Table I in full.
 pipeline:
   environments: {image_size: [144, 256], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG]}
-  train: {retrain: true, seed: 0}
+  train: {retrain: true, seed: 0, training_seeds: [0, 1, 2]}
   evaluate: {methods: [apf, sac], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG],
-             speeds: [2.0, 3.0, 3.5], n_trials: 10, workers: 2, apf_image_size: [144, 256]}
+             speeds: [2.0, 3.0, 3.5], n_trials: 10, workers: 2, apf_image_size: [144, 256],
+             training_seeds: [0, 1, 2], backend: process}
   tables: {n_boot: 10000}
   figures: {indoor: TL1, outdoor: FP, fig5_speed: 2.0, fig5_seeds: [0]}
