@@ -829,14 +829,6 @@ def ray_session(address: str | None = None, num_cpus: int | None = None):
         ray.shutdown()
 
 
-def backend_session(backend: str, address: str | None = None, num_cpus: int | None = None):
-    """`ray_session` for backend "ray" (one instance for several `run_grid` calls), nothing
-    for "process"."""
-    if check_backend(backend) == "ray":
-        return ray_session(address, num_cpus)
-    return contextlib.nullcontext()
-
-
 def summarize_results(out_dir: str | Path | None = None) -> pd.DataFrame:
     """`metrics.summarize` over every trial on disk."""
     return metrics.summarize(load_results(out_dir))

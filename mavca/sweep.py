@@ -1,7 +1,7 @@
 """Several training seeds of one profile: train each, ship each, evaluate each (issue 13).
 
     python -m mavca.sweep --profile cpu --seeds 0 1 2 [--backend process|ray] [--address ADDR]
-                          [--stage train|evaluate|all] [--workers N]
+                          [--stage train|evaluate|all] [--workers N] [--out-root DIR]
 
 Training seed K of profile P lives in three places:
 
@@ -167,22 +167,21 @@ def evaluate_seeds(
     scenarios = list(scenarios if scenarios is not None else grid["scenarios"])
     speeds = list(speeds if speeds is not None else grid["speeds"])
     frames = []
-    with evaluation.backend_session(backend, address, workers):
-        for k in seeds:
-            policy = models.policy_path(model_dir(models_root, k))
-            if not policy.exists():
-                print(
-                    f"seed {k}: no shipped policy at {policy}, not evaluated "
-                    f"(train it: python -m mavca.sweep --profile {spec.name} --stage train "
-                    f"--seeds {k})"
-                )
-                continue
-            out = results_dir(results_root, k)
-            print(f"seed {k}: evaluating {policy} into {out}", flush=True)
-            rows = evaluation.run_grid(
-                ["sac"], scenarios, speeds, policy=str(policy), out_dir=out, **kwargs
+    for k in seeds:  # with "ray", run_grid starts an instance only if it has trials to fly
+        policy = models.policy_path(model_dir(models_root, k))
+        if not policy.exists():
+            print(
+                f"seed {k}: no shipped policy at {policy}, not evaluated "
+                f"(train it: python -m mavca.sweep --profile {spec.name} --stage train "
+                f"--seeds {k})"
             )
-            frames.append(rows.assign(training_seed=k))
+            continue
+        out = results_dir(results_root, k)
+        print(f"seed {k}: evaluating {policy} into {out}", flush=True)
+        rows = evaluation.run_grid(
+            ["sac"], scenarios, speeds, policy=str(policy), out_dir=out, **kwargs
+        )
+        frames.append(rows.assign(training_seed=k))
     if not frames:
         return pd.DataFrame(columns=[*evaluation.COLUMNS, "training_seed"])
     return pd.concat(frames, ignore_index=True)
@@ -215,6 +214,11 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="parallel trials (and CPUs of a local Ray instance); default: the profile's",
     )
+    parser.add_argument(
+        "--out-root",
+        default=str(ROOT),
+        help="where runs/ and data/ are (relative: to the current directory)",
+    )
     cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     try:
@@ -228,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
     except (ValueError, KeyError) as err:
         parser.error(str(err))
-    where = pipeline.paths(args.profile)
+    where = pipeline.paths(args.profile, pipeline.resolve_out_root(args.out_root))
     if args.stage in ("train", "all"):
         train_seeds(
             spec, seeds, where["runs"], where["models"], args.backend, args.address, args.workers
