@@ -196,12 +196,14 @@ def _check_row(fields: list[str], cell: tuple[str, str, float] | None) -> None:
 
 
 def read_results(
-    path: str | Path, cell: tuple[str, str, float] | None = None
+    path: str | Path, cell: tuple[str, str, float] | None = None, round_trip: bool = False
 ) -> tuple[pd.DataFrame, list[str]]:
     """The valid rows of one results CSV, typed, and one problem line ("file:line: why") per
     row that does not parse. A missing file has no rows; an unreadable header loses them all.
 
     `cell` (label, scenario, v_d): also reject rows that belong to another cell.
+    `round_trip`: parse floats exactly (pandas' default parser can miss by one unit in the
+    last place), so that writing the rows back gives the same text.
     """
     import csv
     import io
@@ -233,7 +235,9 @@ def read_results(
             continue
         good.append(line)
     # pandas parses the validated text, so values are exactly what pd.read_csv always gave.
-    table = pd.read_csv(io.StringIO("\n".join([",".join(COLUMNS), *good])), dtype=DTYPES)
+    precision = "round_trip" if round_trip else None
+    text = "\n".join([",".join(COLUMNS), *good])
+    table = pd.read_csv(io.StringIO(text), dtype=DTYPES, float_precision=precision)
     return table, problems
 
 
@@ -742,7 +746,9 @@ def _execute(
     def record(spec: TrialSpec, row: dict) -> None:
         target = results_path(out, *spec.group)
         with _results_lock(out):
-            table, _ = read_results(target, spec.group)
+            # exact parse: a row's text does not change when later rows are merged, so a
+            # file's bytes do not depend on the order its trials finished in
+            table, _ = read_results(target, spec.group, round_trip=True)
             keep = (table.config == spec.config) & (table.seed != spec.seed)
             table = pd.concat([table[keep], pd.DataFrame([row])], ignore_index=True)
             table = table.sort_values("seed").reset_index(drop=True)
@@ -800,6 +806,9 @@ def _execute_ray(specs: list[TrialSpec], record, workers: int, address: str | No
                 ray.cancel(ref, force=True)
 
 
+_RAY_KEPT = {"depth": 0, "started": False}  # see keep_ray
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None = None, num_cpus: int | None = None):
     """Ray for the length of a block, yielding the `ray` module.
@@ -807,7 +816,8 @@ def ray_session(address: str | None = None, num_cpus: int | None = None):
     An instance this process already joined is used as it is and left running. Otherwise
     `address=None` starts a local instance of `num_cpus` CPUs (None: all of them) and
     `address="auto"` or "HOST:PORT" joins a running cluster (`ray start --head` on its
-    head node); either is shut down (left, for a cluster) when the block ends.
+    head node); either is shut down (left, for a cluster) when the block ends, or when the
+    enclosing `keep_ray` block ends.
     """
     import logging
 
@@ -823,10 +833,31 @@ def ray_session(address: str | None = None, num_cpus: int | None = None):
         log_to_driver=False,
         logging_level=logging.WARNING,
     )
+    if _RAY_KEPT["depth"]:
+        _RAY_KEPT["started"] = True
+        yield ray
+        return
     try:
         yield ray
     finally:
         ray.shutdown()
+
+
+@contextlib.contextmanager
+def keep_ray():
+    """Within this block the first `ray_session` that starts Ray (only when one has tasks to
+    run) leaves it up for the next ones, with its warm workers; it is shut down at the end.
+    Several `run_grid(backend="ray")` calls then pay Ray's start-up once, or never."""
+    _RAY_KEPT["depth"] += 1
+    try:
+        yield
+    finally:
+        _RAY_KEPT["depth"] -= 1
+        if not _RAY_KEPT["depth"] and _RAY_KEPT["started"]:
+            _RAY_KEPT["started"] = False
+            import ray
+
+            ray.shutdown()
 
 
 def summarize_results(out_dir: str | Path | None = None) -> pd.DataFrame:

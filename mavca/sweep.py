@@ -149,7 +149,7 @@ def evaluate_seeds(
     scenarios, speeds, n_trials, seed (first trial seed), workers: default the profile's
     pipeline.evaluate values.
     """
-    from mavca import evaluation, models
+    from mavca import evaluation
 
     spec = load_profile(profile)
     seeds = check_training_seeds(list(seeds), "seeds")
@@ -167,24 +167,29 @@ def evaluate_seeds(
     scenarios = list(scenarios if scenarios is not None else grid["scenarios"])
     speeds = list(speeds if speeds is not None else grid["speeds"])
     frames = []
-    for k in seeds:  # with "ray", run_grid starts an instance only if it has trials to fly
-        policy = models.policy_path(model_dir(models_root, k))
-        if not policy.exists():
-            print(
-                f"seed {k}: no shipped policy at {policy}, not evaluated "
-                f"(train it: python -m mavca.sweep --profile {spec.name} --stage train "
-                f"--seeds {k})"
-            )
-            continue
-        out = results_dir(results_root, k)
-        print(f"seed {k}: evaluating {policy} into {out}", flush=True)
-        rows = evaluation.run_grid(
-            ["sac"], scenarios, speeds, policy=str(policy), out_dir=out, **kwargs
-        )
-        frames.append(rows.assign(training_seed=k))
+    with evaluation.keep_ray():  # "ray": started once, at the first seed with trials to fly
+        for k in seeds:
+            frames += _evaluate_one(spec, k, models_root, results_root, scenarios, speeds, kwargs)
     if not frames:
         return pd.DataFrame(columns=[*evaluation.COLUMNS, "training_seed"])
     return pd.concat(frames, ignore_index=True)
+
+
+def _evaluate_one(spec, k, models_root, results_root, scenarios, speeds, kw) -> list:
+    """[seed k's rows], or [] with a message when it has no shipped policy."""
+    from mavca import evaluation, models
+
+    policy = models.policy_path(model_dir(models_root, k))
+    if not policy.exists():
+        print(
+            f"seed {k}: no shipped policy at {policy}, not evaluated "
+            f"(train it: python -m mavca.sweep --profile {spec.name} --stage train --seeds {k})"
+        )
+        return []
+    out = results_dir(results_root, k)
+    print(f"seed {k}: evaluating {policy} into {out}", flush=True)
+    rows = evaluation.run_grid(["sac"], scenarios, speeds, policy=str(policy), out_dir=out, **kw)
+    return [rows.assign(training_seed=k)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -233,23 +238,15 @@ def main(argv: list[str] | None = None) -> None:
     except (ValueError, KeyError) as err:
         parser.error(str(err))
     where = pipeline.paths(args.profile, pipeline.resolve_out_root(args.out_root))
-    if args.stage in ("train", "all"):
-        train_seeds(
-            spec, seeds, where["runs"], where["models"], args.backend, args.address, args.workers
-        )
-    if args.stage in ("evaluate", "all"):
-        rows = evaluate_seeds(
-            spec,
-            seeds,
-            where["models"],
-            where["results"],
-            args.backend,
-            args.address,
-            args.workers,
-        )
-        if len(rows):
-            sr = rows.groupby(["training_seed", "v_d"]).success.mean().unstack()
-            print(f"success rate per training seed and v_d:\n{sr.round(2)}")
+    how = dict(backend=args.backend, address=args.address, workers=args.workers)
+    with evaluation.keep_ray():  # "ray": one instance for both stages, if either has work
+        if args.stage in ("train", "all"):
+            train_seeds(spec, seeds, where["runs"], where["models"], **how)
+        if args.stage in ("evaluate", "all"):
+            rows = evaluate_seeds(spec, seeds, where["models"], where["results"], **how)
+            if len(rows):
+                sr = rows.groupby(["training_seed", "v_d"]).success.mean().unstack()
+                print(f"success rate per training seed and v_d:\n{sr.round(2)}")
 
 
 if __name__ == "__main__":

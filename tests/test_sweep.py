@@ -34,6 +34,16 @@ def rows(results_root, seed) -> pd.DataFrame:
     return table.drop(columns=TIMING).sort_values("seed").reset_index(drop=True)
 
 
+def same_rows(a_root, b_root, seed) -> None:
+    """The same rows, exactly: as pandas reads them, and as text in the CSV (all but TIMING)."""
+    pd.testing.assert_frame_equal(rows(a_root, seed), rows(b_root, seed), check_exact=True)
+    a, b = (sweep.results_dir(root, seed) for root in (a_root, b_root))
+    assert (a / "manifest.json").read_text() == (b / "manifest.json").read_text()
+    for path in a.glob("*.csv"):
+        texts = [pd.read_csv(f, dtype=str).drop(columns=TIMING) for f in (path, b / path.name)]
+        pd.testing.assert_frame_equal(*texts)
+
+
 def fingerprint(models_root, seed) -> str:
     return evaluation.policy_fingerprint(models.load(sweep.model_dir(models_root, seed)))
 
@@ -66,7 +76,7 @@ def test_ray_sweep_matches_the_process_path(process_sweep, tmp_path):
         ray.shutdown()
     assert sorted(got.training_seed.unique()) == SEEDS and len(got) == len(SEEDS) * N_TRIALS
     for k in SEEDS:
-        pd.testing.assert_frame_equal(rows(tmp_path / "results", k), rows(proc / "results", k))
+        same_rows(tmp_path / "results", proc / "results", k)
         assert not (sweep.results_dir(tmp_path / "results", k) / "trajectories").exists()
         info = models.info(sweep.model_dir(tmp_path / "models", k))
         assert (info["seed"], info["num_timesteps"]) == (k, p.total_steps)
@@ -85,7 +95,7 @@ def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
 
     p, proc = process_sweep
     done = evaluation.results_path(sweep.results_dir(proc / "results", 0), "sac", SCENARIO, SPEED)
-    partial = pd.read_csv(done).iloc[:1].assign(wall_s=12345.0)
+    partial = pd.read_csv(done, float_precision="round_trip").iloc[:1].assign(wall_s=12345.0)
     target = sweep.results_dir(tmp_path, 0) / done.name
     target.parent.mkdir(parents=True)
     partial.to_csv(target, index=False)
@@ -95,7 +105,7 @@ def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
     assert not ray.is_initialized()  # the sweep started its own instance and shut it down
     assert got.set_index("seed").wall_s.loc[0] == 12345.0  # kept, not flown again
     assert got.set_index("seed").wall_s.loc[1] != 12345.0  # flown
-    pd.testing.assert_frame_equal(rows(tmp_path, 0), rows(proc / "results", 0))
+    same_rows(tmp_path, proc / "results", 0)
 
 
 def test_pipeline_outputs_and_key_of_the_seeds(process_sweep, tmp_path):
@@ -158,3 +168,14 @@ print("no ray")
     assert out.returncode == 0 and "no ray" in out.stdout, out.stderr[-2000:]
     assert "seed 0: no shipped policy" in out.stdout
     assert not list(tmp_path.rglob("*.npz"))
+
+
+def test_a_results_file_does_not_depend_on_the_order_its_trials_finish(tmp_path):
+    kw = dict(image_size=(36, 64), progress=False, save_trajectories=False)
+    evaluation.run_trials("apf", "PG", 3.5, n_trials=2, seed=0, out_dir=tmp_path / "a", **kw)
+    evaluation.run_trials("apf", "PG", 3.5, n_trials=1, seed=1, out_dir=tmp_path / "b", **kw)
+    evaluation.run_trials("apf", "PG", 3.5, n_trials=2, seed=0, out_dir=tmp_path / "b", **kw)
+    a, b = (evaluation.results_path(tmp_path / d, "apf", "PG", 3.5) for d in "ab")
+    # b flew seed 1 first (as trial 0 of base seed 1), then merged seed 0 into its file
+    texts = [pd.read_csv(f, dtype=str).drop(columns=[*TIMING, "trial"]) for f in (a, b)]
+    pd.testing.assert_frame_equal(*texts)
