@@ -264,10 +264,9 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * 4096 / 1e6
 
 
-def test_reloading_worlds_keeps_memory_bounded(monkeypatch):
-    """pybullet keeps every list createVisualShape reads and every removed body's shape: the
-    renderer reuses its lists and resets the client now and then, so memory does not grow."""
-    monkeypatch.setattr(render, "MAX_RETIRED_VERTICES", 30_000)  # a reset every ~4 worlds
+def _memory_growth() -> tuple[int, float]:
+    """(new lists, MB per world) over 30 world loads after 6 warm-up loads."""
+    render.MAX_RETIRED_VERTICES = 30_000  # a reset every ~4 worlds
     r = Renderer((36, 64))
     rng = np.random.default_rng(1)
     for _ in range(6):
@@ -277,9 +276,27 @@ def test_reloading_worlds_keeps_memory_bounded(monkeypatch):
     for _ in range(30):
         r.load_world(_random_world(rng))
     gc.collect()
-    assert sum(type(o) is list for o in gc.get_objects()) - lists < 100  # fresh lists: 22 k/world
-    assert (_rss_mb() - before) / 30 < 0.2  # MB per world (fresh lists: ~4, no reset: ~0.8)
+    growth = sum(type(o) is list for o in gc.get_objects()) - lists, (_rss_mb() - before) / 30
     r.close()
+    return growth
+
+
+def test_reloading_worlds_keeps_memory_bounded():
+    """pybullet keeps every list createVisualShape reads and every removed body's shape: the
+    renderer reuses its lists and resets the client now and then, so memory does not grow.
+    Measured in a fresh interpreter: in the suite's long-lived one, the allocator's own
+    fragmentation from earlier tests moves RSS by as much as the effect measured."""
+    import subprocess
+    import sys
+
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+        "import test_render; print(*test_render._memory_growth())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    new_lists, mb_per_world = out.stdout.split()[-2:]
+    assert int(new_lists) < 100  # fresh lists: 22 k/world
+    assert float(mb_per_world) < 0.2  # MB per world (fresh lists: ~4, no reset: ~0.8)
 
 
 def test_a_world_renders_the_same_after_others(monkeypatch):
