@@ -1,6 +1,6 @@
 name: cpu
 seed: 0
-total_steps: 10000
+total_steps: 15000
 torch_threads: 1
 device: cpu
 checkpoint_freq: 5000
@@ -90,6 +90,10 @@ pipeline:
   train:
     retrain: false
     seed: 0
+    training_seeds:
+    - 0
+    - 1
+    - 2
   evaluate:
     methods:
     - apf
@@ -114,6 +118,11 @@ pipeline:
     apf_image_size:
     - 144
     - 256
+    training_seeds:
+    - 0
+    - 1
+    - 2
+    backend: process
   tables:
     n_boot: 10000
   figures:
@@ -122,6 +131,7 @@ pipeline:
     fig5_speed: 2.0
     fig5_seeds:
     - 0
+    - 1
 warm_start:
   demo_steps: 30000
   dagger_rounds: 5
@@ -139,4 +149,5 @@ warm_start:
   bc_learning_rate: 0.001
   log_std: -2.0
   critic_warmup_steps: 5000
+  bc_weight: 0.4
   workers: 2
