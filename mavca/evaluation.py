@@ -510,9 +510,15 @@ def _one_torch_thread():
 
 
 def _worker_init() -> None:
-    """One thread per worker: the workers are the parallelism (torch reads this on import)."""
+    """One thread per worker: the workers are the parallelism. torch reads the variables on
+    import; a worker whose torch is already imported (the forkserver preloads `__main__`, and
+    `python -m mavca.sweep`'s main imports torch) is set directly: with two threads per worker
+    on two cores a trial ran 5-10 times slower."""
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 # --- Runs ----------------------------------------------------------------------------------

@@ -111,3 +111,20 @@ def test_sac_policy_trials(tmp_path):
     cols = ["seed", "steps", "collision", "mean_displacement", "ace", "config"]
     pd.testing.assert_frame_equal(from_path[cols], from_model[cols])  # deterministic actions
     assert from_path.method[0] == "sac" and from_path.steps[0] >= 1
+
+
+def test_worker_init_sets_one_torch_thread_when_torch_is_already_imported(monkeypatch):
+    """A forkserver worker whose preloaded __main__ imported torch (python -m mavca.sweep)
+    must still run on one thread: the environment variables alone come too late."""
+    import torch
+
+    from mavca import evaluation
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    try:
+        evaluation._worker_init()
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
