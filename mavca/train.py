@@ -195,8 +195,6 @@ class BCRegularizedSAC(SAC):
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         if self.demo_obs is None or self.bc_weight <= 0.0:
             return super().train(gradient_steps, batch_size)
-        from stable_baselines3.common.utils import polyak_update
-
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -217,18 +215,7 @@ class BCRegularizedSAC(SAC):
                 ent_coef = self.ent_coef_tensor
             losses["ent_coef"].append(float(ent_coef))
 
-            with th.no_grad():
-                next_a, next_logp = self.actor.action_log_prob(data.next_observations)
-                next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
-                next_q = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_logp.reshape(
-                    -1, 1
-                )
-                target = data.rewards + (1 - data.dones) * self.gamma * next_q
-            qs = self.critic(data.observations, data.actions)
-            critic_loss = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs)
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
+            critic_loss = critic_step(self, data, ent_coef)
 
             q_pi = th.min(th.cat(self.critic(data.observations, actions_pi), dim=1), dim=1)[0]
             scale = q_pi.abs().mean().detach().clamp(min=1e-6)
@@ -240,8 +227,8 @@ class BCRegularizedSAC(SAC):
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            for key, value in (("actor", actor_loss), ("critic", critic_loss), ("bc", bc_loss)):
+            losses["critic"].append(critic_loss)
+            for key, value in (("actor", actor_loss), ("bc", bc_loss)):
                 losses[key].append(float(value.item()))
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -603,12 +590,30 @@ def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
     fit_critic(model, profile.warm_start.critic_warmup_steps)
 
 
+def critic_step(model: SAC, data, ent_coef: th.Tensor) -> float:  # noqa: ANN001
+    """One SAC critic update on a replay batch (twin Q, entropy-regularised soft target), then
+    the Polyak average of the target network; returns the loss."""
+    from stable_baselines3.common.utils import polyak_update
+
+    policy = model.policy
+    with th.no_grad():
+        next_actions, next_log_prob = policy.actor.action_log_prob(data.next_observations)
+        next_q = th.cat(policy.critic_target(data.next_observations, next_actions), dim=1)
+        next_q = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_log_prob.reshape(-1, 1)
+        target = data.rewards + (1 - data.dones) * model.gamma * next_q
+    qs = policy.critic(data.observations, data.actions)
+    loss = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs)
+    policy.critic.optimizer.zero_grad()
+    loss.backward()
+    policy.critic.optimizer.step()
+    polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), model.tau)
+    return float(loss.item())
+
+
 def fit_critic(model: SAC, steps: int) -> list[float]:
     """SAC's critic update (twin Q, entropy-regularised soft target, Polyak-averaged target
     network) without touching the actor or the entropy coefficient; returns the losses."""
-    from stable_baselines3.common.utils import polyak_update
-
-    policy, losses = model.policy, []
+    losses = []
     ent_coef = (
         th.exp(model.log_ent_coef.detach())
         if model.log_ent_coef is not None
@@ -616,20 +621,7 @@ def fit_critic(model: SAC, steps: int) -> list[float]:
     )
     for _ in range(steps):
         data = model.replay_buffer.sample(model.batch_size, env=model._vec_normalize_env)
-        with th.no_grad():
-            next_actions, next_log_prob = policy.actor.action_log_prob(data.next_observations)
-            next_q = th.cat(policy.critic_target(data.next_observations, next_actions), dim=1)
-            next_q = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_log_prob.reshape(
-                -1, 1
-            )
-            target = data.rewards + (1 - data.dones) * model.gamma * next_q
-        qs = policy.critic(data.observations, data.actions)
-        loss = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs)
-        policy.critic.optimizer.zero_grad()
-        loss.backward()
-        policy.critic.optimizer.step()
-        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), model.tau)
-        losses.append(float(loss.item()))
+        losses.append(critic_step(model, data, ent_coef))
     return losses
 
 
