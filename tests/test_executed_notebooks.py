@@ -89,3 +89,11 @@ def test_nothing_refers_outside_the_repository():
             if needle in text:
                 offenders.append(f"{f.relative_to(ROOT)}: {needle!r}")
     assert offenders == []
+
+
+@pytest.mark.parametrize("stage", pipeline.STAGES)
+def test_every_source_cell_has_an_id(stage):
+    """A cell without an id gets a random one at each execution, so the executed notebook of a
+    clean checkout would differ from the committed one."""
+    cells = json.loads((ROOT / "notebooks" / f"{stage}.ipynb").read_text())["cells"]
+    assert [i for i, cell in enumerate(cells) if "id" not in cell] == []
