@@ -200,7 +200,8 @@ class BCRegularizedSAC(SAC):
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
-        losses: dict[str, list[float]] = {"actor": [], "critic": [], "bc": [], "ent_coef": []}
+        names = ("actor_loss", "critic_loss", "bc_loss", "ent_coef")  # logged as train/<name>
+        logged: dict[str, list[float]] = {k: [] for k in names}
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             actions_pi, log_prob = self.actor.action_log_prob(data.observations)
@@ -213,7 +214,7 @@ class BCRegularizedSAC(SAC):
                 self.ent_coef_optimizer.step()
             else:
                 ent_coef = self.ent_coef_tensor
-            losses["ent_coef"].append(float(ent_coef))
+            logged["ent_coef"].append(float(ent_coef))
 
             critic_loss = critic_step(self, data, ent_coef)
 
@@ -227,16 +228,13 @@ class BCRegularizedSAC(SAC):
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
-            losses["critic"].append(critic_loss)
-            for key, value in (("actor", actor_loss), ("bc", bc_loss)):
-                losses[key].append(float(value.item()))
+            logged["critic_loss"].append(critic_loss)
+            logged["actor_loss"].append(float(actor_loss.item()))
+            logged["bc_loss"].append(float(bc_loss.item()))
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in losses.items():
-            self.logger.record(
-                f"train/{key}_loss" if key != "ent_coef" else "train/ent_coef",
-                float(np.mean(values)),
-            )
+        for key, values in logged.items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))
 
 
 # --- Callbacks ---------------------------------------------------------------------------
@@ -540,7 +538,7 @@ def train(
     )
     if warm and latest is None:
         _apply_warm_start(model, out_dir, profile)
-    if isinstance(model, BCRegularizedSAC) and profile.warm_start.bc_weight > 0:
+    if isinstance(model, BCRegularizedSAC):  # model_class: only for a warm start's bc_weight > 0
         from mavca.imitation import load_labels
 
         model.set_demonstrations(
