@@ -270,11 +270,19 @@ class CompactCNNExtractor(_ImageStateExtractor):
 # --- Supervised depth encoder ------------------------------------------------------------
 
 
+DEPTH_HEADS = ("linear", "grid")
+
+
 class DepthEncoder(nn.Module):
     """RGB frame -> embedding -> coarse depth grid (rows x cols), trained by supervision.
 
-    The embedding (the layer the linear depth head reads) is what the policy gets; the head
-    exists only for pre-training. Input: NCHW float in [0, 1].
+    head "linear": unpadded convs -> flatten -> embedding (embed_dim, ReLU) -> linear -> grid;
+        the embedding is what the policy gets, the linear head exists only for pre-training.
+    head "grid": padded convs keep a feature map near the grid's resolution; each cell is read
+        locally (1x1 conv, pooled to the grid) plus a global term (flatten -> embed_dim -> grid)
+        for context a local window lacks (how far away the floor line is). The policy gets the
+        predicted proximity grid itself, so embed_dim must be rows * cols.
+    Input: NCHW float in [0, 1].
     """
 
     def __init__(
@@ -285,19 +293,50 @@ class DepthEncoder(nn.Module):
         kernels: tuple[int, ...] = (5, 3, 3),
         strides: tuple[int, ...] = (2, 2, 2),
         embed_dim: int = 64,
+        head: str = "linear",
     ) -> None:
         super().__init__()
+        if head not in DEPTH_HEADS:
+            raise ValueError(f"head must be one of {DEPTH_HEADS}, got {head!r}")
+        n_cells = grid[0] * grid[1]
+        if head == "grid" and embed_dim != n_cells:
+            raise ValueError(f"head 'grid' gives the policy the grid: embed_dim must be {n_cells}")
         self.image_hw, self.grid, self.embed_dim = tuple(image_hw), tuple(grid), embed_dim
-        self.trunk = ConvTrunk(
-            self.image_hw, tuple(channels), tuple(kernels), tuple(strides), embed_dim
+        self.head_kind = head
+        if head == "linear":
+            self.trunk = ConvTrunk(
+                self.image_hw, tuple(channels), tuple(kernels), tuple(strides), embed_dim
+            )
+            self.head = nn.Linear(embed_dim, n_cells)
+            return
+        layers: list[nn.Module] = []
+        c_in = 3
+        for c, k, s in zip(channels, kernels, strides, strict=True):
+            layers += [nn.Conv2d(c_in, c, k, stride=s, padding=k // 2), nn.ReLU()]
+            c_in = c
+        self.convs = nn.Sequential(*layers)
+        with th.no_grad():
+            n_flat = self.convs(th.zeros(1, 3, *image_hw)).numel()
+        self.local = nn.Conv2d(c_in, 1, 1)
+        self.context = nn.Sequential(
+            nn.Flatten(), nn.Linear(n_flat, embed_dim), nn.ReLU(), nn.Linear(embed_dim, n_cells)
         )
-        self.head = nn.Linear(embed_dim, grid[0] * grid[1])
 
     def embed(self, x: th.Tensor) -> th.Tensor:
-        return self.trunk(x)
+        if self.head_kind == "linear":
+            return self.trunk(x)
+        return self.forward(x).flatten(1)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        return self.head(self.embed(x)).view(-1, *self.grid)
+        if self.head_kind == "linear":
+            return self.head(self.embed(x)).view(-1, *self.grid)
+        h = self.convs(x - 0.5)
+        local = nn.functional.adaptive_avg_pool2d(self.local(h), self.grid)[:, 0]
+        return local + self.context(h).view(-1, *self.grid)
+
+    def conv_layers(self) -> list[nn.Conv2d]:
+        convs = self.trunk.convs if self.head_kind == "linear" else self.convs
+        return [m for m in convs if isinstance(m, nn.Conv2d)]
 
 
 def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> None:
@@ -305,10 +344,11 @@ def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> 
     config = {
         "image_hw": list(encoder.image_hw),
         "grid": list(encoder.grid),
-        "channels": [m.out_channels for m in encoder.trunk.convs if isinstance(m, nn.Conv2d)],
-        "kernels": [m.kernel_size[0] for m in encoder.trunk.convs if isinstance(m, nn.Conv2d)],
-        "strides": [m.stride[0] for m in encoder.trunk.convs if isinstance(m, nn.Conv2d)],
+        "channels": [m.out_channels for m in encoder.conv_layers()],
+        "kernels": [m.kernel_size[0] for m in encoder.conv_layers()],
+        "strides": [m.stride[0] for m in encoder.conv_layers()],
         "embed_dim": encoder.embed_dim,
+        "head": encoder.head_kind,
     }
     th.save({"config": config, "state_dict": encoder.state_dict(), "meta": meta}, Path(path))
 
@@ -346,11 +386,13 @@ class PretrainedEncoderExtractor(_ImageStateExtractor):
         super().__init__(observation_space, image_features=encoder.embed_dim)
         if encoder_path is not None:
             loaded = load_depth_encoder(encoder_path)
-            if loaded.image_hw != encoder.image_hw or loaded.embed_dim != encoder.embed_dim:
+            mine = (encoder.image_hw, encoder.embed_dim, encoder.head_kind)
+            theirs = (loaded.image_hw, loaded.embed_dim, loaded.head_kind)
+            if mine != theirs:
                 raise ValueError(
-                    f"{encoder_path}: encoder for images {loaded.image_hw}, "
-                    f"embed {loaded.embed_dim}; "
-                    f"this policy needs {encoder.image_hw}, embed {encoder.embed_dim}"
+                    f"{encoder_path}: encoder for images {theirs[0]}, embed {theirs[1]}, "
+                    f"head {theirs[2]!r}; this policy needs {mine[0]}, embed {mine[1]}, "
+                    f"head {mine[2]!r}"
                 )
             encoder.load_state_dict(loaded.state_dict())
         self.encoder = encoder.requires_grad_(False).eval()

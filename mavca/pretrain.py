@@ -100,6 +100,7 @@ def fit_depth_encoder(
         kernels=pre.kernels,
         strides=pre.strides,
         embed_dim=pre.embed_dim,
+        head=pre.head,
     )
     optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
     generator = th.Generator().manual_seed(pre.seed)

@@ -215,7 +215,9 @@ class PretrainArgs(_Section):
     depth_max: float
     """[m] proximity target 1 - min(d, depth_max) / depth_max"""
     embed_dim: int
-    """size of the embedding SAC sees"""
+    """size of the embedding SAC sees (rows * cols with head "grid")"""
+    head: str
+    """"linear": SAC sees a learnt embedding; "grid": it sees the predicted depth grid"""
     channels: tuple[int, ...]
     """conv layers' channels"""
     kernels: tuple[int, ...]
@@ -236,6 +238,12 @@ class PretrainArgs(_Section):
     def check(self) -> None:
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):
             _positive(getattr(self, key), f"pretrain.{key}")
+        _choice(self.head, ("linear", "grid"), "pretrain.head")
+        if self.head == "grid" and self.embed_dim != self.grid[0] * self.grid[1]:
+            raise ValueError(
+                f"pretrain.embed_dim must be rows * cols = {self.grid[0] * self.grid[1]} "
+                f"with head 'grid' (the policy sees the grid), got {self.embed_dim}"
+            )
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"pretrain.val_fraction must be in (0, 1), got {self.val_fraction}")
 

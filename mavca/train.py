@@ -100,7 +100,7 @@ def pixel_policy(profile: Profile, portable: bool = False) -> tuple[type, dict]:
         pre = profile.pretrain
         arch = {k: list(getattr(pre, k)) for k in ("grid", "channels", "kernels", "strides")}
         kwargs["features_extractor_kwargs"] = {
-            "encoder_kwargs": {**arch, "embed_dim": pre.embed_dim}
+            "encoder_kwargs": {**arch, "embed_dim": pre.embed_dim, "head": pre.head}
         }
         kwargs["share_features_extractor"] = True
         return SAC.policy_aliases["MultiInputPolicy"], kwargs

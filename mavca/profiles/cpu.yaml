@@ -54,11 +54,12 @@ pretrain:
   apf_fraction: 0.7             # episodes flown by APF-CATF (else tracking only)
   grid: [9, 16]                 # coarse depth target: rows x cols of per-cell min depth
   depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
-  embed_dim: 64
-  channels: [32, 64, 64]
-  kernels: [5, 3, 3]
-  strides: [2, 2, 2]
-  epochs: 15
+  embed_dim: 144                # = rows * cols: SAC sees the predicted grid itself
+  head: grid                    # padded convs to a 9 x 16 map, local + global read-out
+  channels: [32, 64, 64, 64]
+  kernels: [5, 3, 3, 3]
+  strides: [2, 2, 1, 1]
+  epochs: 20
   batch_size: 128
   learning_rate: 1.0e-3
   val_fraction: 0.1

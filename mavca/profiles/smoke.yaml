@@ -51,7 +51,8 @@ pretrain:
   apf_fraction: 0.7             # episodes flown by APF-CATF (else tracking only)
   grid: [4, 8]                  # coarse depth target: rows x cols of per-cell min depth
   depth_max: 20.0               # [m] proximity target 1 - min(d, depth_max) / depth_max
-  embed_dim: 64
+  embed_dim: 32                 # = rows * cols: SAC sees the predicted grid (as cpu)
+  head: grid
   channels: [32, 64, 64]
   kernels: [5, 3, 3]
   strides: [2, 2, 2]
