@@ -176,6 +176,33 @@ def test_pretrained_extractor_is_frozen_and_equals_the_encoder(tmp_path):
         )
 
 
+def test_grid_head_gives_the_policy_the_predicted_grid(tmp_path):
+    th.manual_seed(0)
+    kwargs = {"grid": (9, 16), "channels": (8, 8), "kernels": (5, 3), "strides": (2, 2)}
+    encoder = DepthEncoder((36, 64), embed_dim=144, head="grid", **kwargs).eval()
+    x = th.rand(3, 3, 36, 64)
+    assert encoder(x).shape == (3, 9, 16)
+    th.testing.assert_close(encoder.embed(x), encoder(x).flatten(1))
+    save_depth_encoder(encoder, tmp_path / "grid.pt")
+    loaded = load_depth_encoder(tmp_path / "grid.pt")
+    assert loaded.head_kind == "grid"
+    th.testing.assert_close(loaded.embed(x), encoder.embed(x))
+    # a grid coarser than the feature map is pooled to it
+    coarse = DepthEncoder((36, 64), embed_dim=32, head="grid", **{**kwargs, "grid": (4, 8)})
+    assert coarse(x).shape == (3, 4, 8)
+    with pytest.raises(ValueError, match="embed_dim must be 144"):
+        DepthEncoder((36, 64), embed_dim=64, head="grid", **kwargs)
+    with pytest.raises(ValueError, match="head must be one of"):
+        DepthEncoder((36, 64), head="conv")
+    space = obs_space(36, 64)
+    with pytest.raises(ValueError, match="head 'linear'"):  # a file of another head is refused
+        PretrainedEncoderExtractor(
+            space,
+            encoder_kwargs={"grid": [9, 16], "embed_dim": 144},
+            encoder_path=str(tmp_path / "grid.pt"),
+        )
+
+
 # --- The shared encoder ----------------------------------------------------------------------
 
 

@@ -79,6 +79,8 @@ def test_profile_key_errors():
         ({"memory_fraction": 1.5}, r"memory_fraction must be in \(0, 1\]"),
         ({"pipeline": {"tabels": {}}}, r"unknown keys \['tabels'\].*'tables'"),
         ({"policy": {"extractor_kwargs": {"features": 8}}}, "leave extractor_kwargs"),
+        ({"pretrain": {"head": "conv"}}, "valid: linear, grid"),
+        ({"pretrain": {"embed_dim": 64}}, "embed_dim must be rows \\* cols = 32"),
     ],
 )
 def test_bad_values_name_the_valid_ones(changes, message):

@@ -148,7 +148,8 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
-def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
+@pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
+def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     p = fake(
         "smoke",
         pretrain={
@@ -156,7 +157,8 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path):
             "max_episode_steps": 5,  # many episodes: many column positions
             "epochs": 30,
             "grid": [1, 8],
-            "embed_dim": 16,
+            "embed_dim": embed_dim,
+            "head": head,
             "channels": [8, 16],
             "kernels": [3, 3],
             "strides": [2, 2],
