@@ -1,0 +1,78 @@
+"""How well each depth-encoder head predicts the proximity grid from the RGB frame.
+
+The frames are the cpu warm start's demonstrations (`imitation.collect_parallel`, seed 0:
+30 k perturbed expert steps); each variant is fitted by `pretrain.fit_depth_encoder` on them
+(the last 10 % of the frames, the last corridors flown, validate) and reported as validation R^2
+of the 9 x 16 grid, with its fit time.
+
+    python benchmarks/encoder_heads.py [--frames 30000] [--epochs 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch as th
+
+from mavca import profiles
+from mavca.imitation import collect_parallel
+from mavca.pretrain import fit_depth_encoder
+
+VARIANTS = {
+    "linear, 64-d embedding (before)": {
+        "head": "linear",
+        "embed_dim": 64,
+        "channels": [32, 64, 64],
+        "kernels": [5, 3, 3],
+        "strides": [2, 2, 2],
+    },
+    "linear, 144-d embedding": {
+        "head": "linear",
+        "embed_dim": 144,
+        "channels": [32, 64, 64],
+        "kernels": [5, 3, 3],
+        "strides": [2, 2, 2],
+    },
+    "grid (cpu profile)": {},
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=30_000)
+    parser.add_argument("--epochs", type=int, default=20)
+    args = parser.parse_args()
+    base = profiles.load_profile("cpu")
+    pre, ws = base.pretrain, base.warm_start
+    t0 = time.time()
+    demos = collect_parallel(
+        args.frames,
+        ws.workers,
+        base.seed,
+        noise_std=tuple(ws.noise_std),
+        noise_rho=ws.noise_rho,
+        image_size=tuple(base.env.image_size),
+        grid=tuple(pre.grid),
+        depth_max=pre.depth_max,
+        speeds=tuple(ws.speeds),
+    )
+    print(f"{len(demos['image'])} frames in {time.time() - t0:.0f} s", flush=True)
+    th.set_num_threads(2)
+    for name, changes in VARIANTS.items():
+        prof = profiles.with_changes(base, pretrain={**changes, "epochs": args.epochs})
+        t0 = time.time()
+        _, report = fit_depth_encoder(demos["image"], demos["target"], prof)
+        curve = [
+            round(1 - h["val_mse"] / report["val_mse"] * (1 - report["val_r2"]), 3)
+            for h in report["history"]
+        ]
+        print(
+            f"{name}: val R^2 {report['val_r2']:.3f} (per epoch {curve}), "
+            f"train MSE {report['train_mse']:.4f}, {time.time() - t0:.0f} s",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
