@@ -46,7 +46,7 @@ EXPERT_PHASE = 3  # steps of the first jerk level of a candidate
 EXPERT_LEVELS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # first-phase jerk levels per axis (action units)
 EXPERT_COLLISION_COST = 1e4  # a rollout point in a blocked cell (earlier costs more)
 EXPERT_ACCEL_COST = 0.5  # terminal lateral/vertical acceleration, for a calm arrival
-EXPERT_TEMPERATURE = 2.0  # softmin temperature over candidate scores (0: the best one only)
+EXPERT_TEMPERATURE = 2.0  # default softmin temperature over candidate scores (0: the best one)
 EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
 EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
@@ -173,7 +173,10 @@ class Expert:
     plans are cached per world.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, temperature: float = EXPERT_TEMPERATURE) -> None:
+        if not temperature >= 0.0:
+            raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
+        self.temperature = float(temperature)
         self._plans: dict[int, Plan] = {}
         self.world: World | None = None
 
@@ -195,7 +198,7 @@ class Expert:
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world)
-        return expert_action(plan, info)
+        return expert_action(plan, info, self.temperature)
 
 
 def _candidates() -> np.ndarray:
@@ -214,10 +217,11 @@ def _candidates() -> np.ndarray:
 _CANDIDATES = _candidates()
 
 
-def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
+def expert_action(plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERATURE) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
-    cascade; the lateral and vertical jerk is the first move of the candidate sequence whose
-    rollout (exact triple integrator) stays clear and ends at the lowest cost-to-go."""
+    cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidate
+    sequences' first moves, scored by whether their rollouts (exact triple integrator) stay
+    clear and by the cost-to-go where they end; temperature 0 takes the best one."""
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -243,9 +247,9 @@ def expert_action(plan: Plan, info: Mapping) -> np.ndarray:
         for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
     score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
-    if EXPERT_TEMPERATURE <= 0.0:
+    if temperature <= 0.0:
         first = seqs[int(np.argmin(score)), 0]
     else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
-        w = np.exp(-(score - score.min()) / EXPERT_TEMPERATURE)
+        w = np.exp(-(score - score.min()) / temperature)
         first = (w[:, None] * seqs[:, 0]).sum(axis=0) / w.sum()
     return np.array([u_x, *first], dtype=np.float32)

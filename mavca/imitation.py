@@ -29,7 +29,7 @@ import torch as th
 from gymnasium import spaces
 
 from mavca.envs import TeleopEnv
-from mavca.expert import Expert
+from mavca.expert import EXPERT_TEMPERATURE, Expert
 from mavca.profiles import Profile, load_profile
 
 
@@ -45,6 +45,7 @@ def collect(
     actor_path: str | None = None,
     encoder_path: str | None = None,
     beta: float = 1.0,
+    expert_temperature: float = EXPERT_TEMPERATURE,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -61,7 +62,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert()
+    expert = Expert(expert_temperature)
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
@@ -211,6 +212,7 @@ def warm_start(
         grid=tuple(pre.grid),
         depth_max=pre.depth_max,
         speeds=tuple(ws.speeds),
+        expert_temperature=ws.expert_temperature,
     )
     report: dict = {"rounds": []}
     t0 = time.time()

@@ -284,10 +284,16 @@ class WarmStartArgs(_Section):
     start's expert-labelled states (mavca.train.BCRegularizedSAC; 0: plain SAC)"""
     workers: int
     """processes that fly the warm-start episodes"""
+    expert_temperature: float
+    """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
             _positive(getattr(self, key), f"warm_start.{key}")
+        if not self.expert_temperature >= 0.0:
+            raise ValueError(
+                f"warm_start.expert_temperature must be >= 0, got {self.expert_temperature}"
+            )
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:

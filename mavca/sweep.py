@@ -57,16 +57,23 @@ def results_dir(results_root: str | Path, seed: int) -> Path:
 
 
 def is_trained(profile: Profile, models_root: str | Path, seed: int) -> bool:
-    """True when seed K's shipped model is a finished run of this profile's length."""
+    """True when seed K's shipped model is a finished run of this profile's length and of the
+    same hyperparameters (a model shipped before the profile changed is trained again)."""
     from mavca import models
+    from mavca.profiles import with_changes
+    from mavca.train import profile_differences
 
-    info = models.info(model_dir(models_root, seed))
-    return (
-        models.has_policy(model_dir(models_root, seed))
+    shipped = model_dir(models_root, seed)
+    info = models.info(shipped)
+    finished = (
+        models.has_policy(shipped)
         and info.get("seed") == seed
         and info.get("total_steps") == profile.total_steps
         and info.get("num_timesteps", -1) >= profile.total_steps
     )
+    if not finished or not (shipped / "profile.yaml").is_file():
+        return False
+    return not profile_differences(shipped / "profile.yaml", with_changes(profile, seed=seed))
 
 
 def missing_models(models_root: str | Path, seeds: Sequence[int]) -> list[int]:

@@ -414,14 +414,20 @@ def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, profile: Profil
 RESUMABLE_KEYS = ("total_steps", "pipeline")
 
 
-def check_same_profile(saved: Path, profile: Profile) -> None:
-    """ValueError naming every hyperparameter where `profile` differs from the run's own."""
+def profile_differences(saved: Path, profile: Profile) -> list[str]:
+    """The hyperparameters (dotted keys) where `profile` differs from the one saved with a run,
+    leaving out RESUMABLE_KEYS."""
     try:
         old = yaml.safe_load(saved.read_text())
     except (OSError, yaml.YAMLError) as err:
         raise ValueError(f"{saved}: cannot read the run's profile ({err})") from None
     new = profile.to_dict()
-    differ = [k for k in _diff_keys(old, new) if k.split(".")[0] not in RESUMABLE_KEYS]
+    return [k for k in _diff_keys(old, new) if k.split(".")[0] not in RESUMABLE_KEYS]
+
+
+def check_same_profile(saved: Path, profile: Profile) -> None:
+    """ValueError naming every hyperparameter where `profile` differs from the run's own."""
+    differ = profile_differences(saved, profile)
     if differ:
         raise ValueError(
             f"--resume: the profile differs from the run's ({saved}) in {', '.join(differ)}; "

@@ -88,6 +88,17 @@ def test_ray_sweep_matches_the_process_path(process_sweep, tmp_path):
     assert policy.stat().st_mtime_ns == before
 
 
+def test_a_seed_shipped_under_another_profile_is_not_trained(process_sweep):
+    p, root = process_sweep
+    assert all(sweep.is_trained(p, root / "models", k) for k in SEEDS)
+    assert not sweep.is_trained(p, root / "models", 5)  # never trained
+    # the notebook parameters do not count; a hyperparameter does
+    assert sweep.is_trained(
+        P.with_changes(p, pipeline={"tables": {"n_boot": 7}}), root / "models", 0
+    )
+    assert not sweep.is_trained(P.with_changes(p, sac={"gamma": 0.9}), root / "models", 0)
+
+
 def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
     """A results CSV with one of the two trials (what a kill leaves): the restarted Ray sweep
     keeps that row as it is (its marked wall time) and flies only the other one."""

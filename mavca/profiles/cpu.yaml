@@ -80,6 +80,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   workers: 2
+  expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
 pipeline:

@@ -1,0 +1,68 @@
+"""Compare policies on more held-out training-like corridors than training's evaluation uses.
+
+Training picks its checkpoint on 10 held-out corridors (generator seeds 10^6 ... 10^6 + 9) at
+2 m/s, one trial each: an SR of 0.2 there has a 95 % interval of about 0 to 0.5. To choose
+between two training routes without looking at Table I, this flies each policy on `--worlds`
+further corridors (seeds from 10^6 + 10, still never used for training, never TL/TU/FP/PG) at
+each speed, one noisy trial each (trial seed k), on two worker processes.
+
+    python benchmarks/held_out_check.py POLICY.zip [POLICY.zip ...] [--worlds 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from mavca import paper
+from mavca.envs import TeleopEnv
+from mavca.evaluation import fly_trial, load_policy, policy_image_size
+from mavca.worlds import make_world
+
+FIRST_SEED = 10**6 + 10  # past the 10 corridors of training's own held-out evaluation
+_MODELS: dict = {}
+
+
+def trial(args: tuple[str, int, float]) -> tuple[bool, float]:
+    """(success, x reached) of one noisy trial of a policy on held-out corridor k."""
+    import torch as th
+
+    th.set_num_threads(1)
+    path, k, v_d = args
+    if path not in _MODELS:
+        _MODELS[path] = load_policy(path)
+    model = _MODELS[path]
+    world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
+    env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
+    fields, _ = fly_trial(env, model, seed=k)
+    env.close()
+    return bool(fields["success"]), float(fields["x_final"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policies", nargs="+")
+    parser.add_argument("--worlds", type=int, default=30)
+    parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    with ProcessPoolExecutor(args.workers) as pool:
+        for path in args.policies:
+            for v_d in args.speeds:
+                t0 = time.time()
+                jobs = [(path, k, v_d) for k in range(args.worlds)]
+                runs = list(pool.map(trial, jobs))
+                sr = np.mean([ok for ok, _ in runs])
+                x = np.mean([x for _, x in runs])
+                print(
+                    f"{path} {v_d} m/s: SR {sr:.2f} ({sum(ok for ok, _ in runs)}/{args.worlds}), "
+                    f"mean x reached {x:.0f} m, {time.time() - t0:.0f} s",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
