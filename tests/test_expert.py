@@ -65,3 +65,25 @@ def test_expert_needs_the_world():
 
     with pytest.raises(ValueError, match="world"):
         Expert().act({}, {"position": np.zeros(3)})
+
+
+def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_gap():
+    import pytest
+
+    from mavca.expert import EXPERT_LEVELS
+
+    world = _gap_world(-4.0)
+    info = {
+        "world": world,
+        "position": np.array([8.0, 0.0, 0.0]),
+        "velocity": np.array([2.0, 0.0, 0.0]),
+        "acceleration": np.zeros(3),
+        "v_d": np.array([2.0, 0.0, 0.0]),
+        "reference": np.array([8.0, 0.0, 0.0]),
+    }
+    argmin = Expert(temperature=0.0).act({}, info)
+    assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
+    for t in (0.0, 2.0, 6.0):
+        assert Expert(temperature=t).act({}, info)[1] < -0.1  # towards the gap at y = -4
+    with pytest.raises(ValueError, match="temperature must be >= 0"):
+        Expert(temperature=-1.0)

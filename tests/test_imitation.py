@@ -29,6 +29,7 @@ WARM = {
     "critic_warmup_steps": 5,
     "bc_weight": 0.4,
     "workers": 1,
+    "expert_temperature": 6.0,
 }
 
 
