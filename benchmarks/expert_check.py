@@ -3,14 +3,16 @@
 The same corridors as training's held-out evaluation (generator seeds from 10^6, never used
 for training); one trial each (seed k), at each evaluation speed.
 
-    python benchmarks/expert_check.py
+    python benchmarks/expert_check.py [--temperature T]   (default: the cpu profile's)
 """
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
-from mavca import paper
+from mavca import paper, profiles
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.worlds import World, make_world
@@ -18,11 +20,11 @@ from mavca.worlds import World, make_world
 N_WORLDS, FIRST_SEED = 10, 10**6
 
 
-def fly(world: World, v_d: float, seed: int) -> bool:
+def fly(world: World, v_d: float, seed: int, temperature: float) -> bool:
     """One noisy trial of the expert; True on success."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done = Expert(), False
+    expert, done = Expert(temperature), False
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
@@ -32,10 +34,14 @@ def fly(world: World, v_d: float, seed: int) -> bool:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    default = profiles.load_profile("cpu").warm_start.expert_temperature
+    parser.add_argument("--temperature", type=float, default=default)
+    t = parser.parse_args().temperature
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     for v_d in paper.EVAL_SPEEDS:
-        wins = sum(fly(w, v_d, k) for k, w in enumerate(worlds))
-        print(f"expert at {v_d} m/s: {wins} / {N_WORLDS} held-out corridors", flush=True)
+        wins = sum(fly(w, v_d, k, t) for k, w in enumerate(worlds))
+        print(f"expert (T = {t}) at {v_d} m/s: {wins} / {N_WORLDS} held-out corridors", flush=True)
 
 
 if __name__ == "__main__":
