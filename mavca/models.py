@@ -1,20 +1,23 @@
 """Shipped policies: what lives in data/models/<profile>/ and how a training run gets there.
 
 A shipped model folder holds `policy.zip` (an SB3 SAC model that takes the RGB frame and the
-12-d state), `profile.yaml` (the profile it was trained with), `progress.csv` (SB3's training
-log), `eval.csv` (held-out evaluations during training) and `info.json` (seed, steps, wall time,
-the commit it was trained at, which checkpoint was shipped).
+12-d state; its members LZMA-compressed, which `SAC.load` reads like any zip and which halves a
+policy whose frozen encoder SB3 stores twice), `profile.yaml` (the profile it was trained
+with), `progress.csv` (SB3's training log), `eval.csv` (held-out evaluations during training)
+and `info.json` (seed, steps, wall time, the commit it was trained at, which checkpoint was
+shipped).
 """
 
 from __future__ import annotations
 
 import json
 import subprocess
+import zipfile
 from pathlib import Path
 
 import pandas as pd
 
-from mavca.atomic import copy_atomic, write_atomic
+from mavca.atomic import atomic_path, copy_atomic, write_atomic
 
 POLICY = "policy.zip"
 
@@ -26,6 +29,15 @@ def policy_path(model_dir: str | Path) -> Path:
 
 def has_policy(model_dir: str | Path) -> bool:
     return policy_path(model_dir).exists()
+
+
+def copy_compressed(src: str | Path, dst: str | Path) -> None:
+    """Copy an SB3 model zip to dst (atomically) with every member LZMA-compressed: the same
+    bytes inside, so the same weights; SB3 stores its members uncompressed."""
+    with zipfile.ZipFile(src) as zin, atomic_path(dst) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_LZMA) as zout:
+            for info in zin.infolist():
+                zout.writestr(info, zin.read(info), compress_type=zipfile.ZIP_LZMA)
 
 
 def _commit() -> str:
@@ -64,7 +76,7 @@ def ship(
     if not src.exists():
         raise ValueError(f"{run} holds no trained policy (policy.zip); train first")
     dest.mkdir(parents=True, exist_ok=True)
-    copy_atomic(src, dest / POLICY)
+    copy_compressed(src, dest / POLICY)
     for name in ("profile.yaml", "eval.csv", "train_info.json", "warm_start.json"):
         if (run / name).exists():
             copy_atomic(run / name, dest / name)

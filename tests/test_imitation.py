@@ -77,6 +77,17 @@ def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
     assert SAC.load(path, device="cpu").predict  # deployable pixel policy
     with np.load(tmp_path / "transitions.npz") as z:
         assert len(z["reward"]) == 90 and z["obs"].shape[1] == z["next_obs"].shape[1]
+    # shipping compresses the zip's members, and the weights are the same
+    import zipfile
+
+    from mavca import models
+    from mavca.evaluation import policy_fingerprint
+
+    shipped = models.ship(tmp_path, tmp_path / "shipped", "smoke")
+    with zipfile.ZipFile(shipped) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_LZMA}
+    best = SAC.load(tmp_path / "best_policy.zip", device="cpu")
+    assert policy_fingerprint(models.load(tmp_path / "shipped")) == policy_fingerprint(best)
 
 
 def _eval_rows(out):
