@@ -1,5 +1,5 @@
 name: cpu
-seed: 0
+seed: 2
 total_steps: 15000
 torch_threads: 1
 device: cpu

@@ -53,20 +53,24 @@ pretrain:
   - 9
   - 16
   depth_max: 20.0
-  embed_dim: 64
+  embed_dim: 144
+  head: grid
   channels:
   - 32
+  - 64
   - 64
   - 64
   kernels:
   - 5
   - 3
   - 3
+  - 3
   strides:
   - 2
   - 2
-  - 2
-  epochs: 15
+  - 1
+  - 1
+  epochs: 20
   batch_size: 128
   learning_rate: 0.001
   val_fraction: 0.1
@@ -151,3 +155,4 @@ warm_start:
   critic_warmup_steps: 5000
   bc_weight: 0.4
   workers: 2
+  expert_temperature: 6.0
