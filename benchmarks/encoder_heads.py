@@ -16,24 +16,13 @@ import time
 import torch as th
 
 from mavca import profiles
-from mavca.imitation import collect_parallel
+from mavca.imitation import collect_kwargs, collect_parallel
 from mavca.pretrain import fit_depth_encoder
 
+LINEAR = {"head": "linear", "channels": [32, 64, 64], "kernels": [5, 3, 3], "strides": [2, 2, 2]}
 VARIANTS = {
-    "linear, 64-d embedding (before)": {
-        "head": "linear",
-        "embed_dim": 64,
-        "channels": [32, 64, 64],
-        "kernels": [5, 3, 3],
-        "strides": [2, 2, 2],
-    },
-    "linear, 144-d embedding": {
-        "head": "linear",
-        "embed_dim": 144,
-        "channels": [32, 64, 64],
-        "kernels": [5, 3, 3],
-        "strides": [2, 2, 2],
-    },
+    "linear, 64-d embedding (before)": {**LINEAR, "embed_dim": 64},
+    "linear, 144-d embedding": {**LINEAR, "embed_dim": 144},
     "grid (cpu profile)": {},
 }
 
@@ -44,7 +33,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=20)
     args = parser.parse_args()
     base = profiles.load_profile("cpu")
-    pre, ws = base.pretrain, base.warm_start
+    ws = base.warm_start
     t0 = time.time()
     demos = collect_parallel(
         args.frames,
@@ -52,10 +41,7 @@ def main() -> None:
         base.seed,
         noise_std=tuple(ws.noise_std),
         noise_rho=ws.noise_rho,
-        image_size=tuple(base.env.image_size),
-        grid=tuple(pre.grid),
-        depth_max=pre.depth_max,
-        speeds=tuple(ws.speeds),
+        **collect_kwargs(base),
     )
     print(f"{len(demos['image'])} frames in {time.time() - t0:.0f} s", flush=True)
     th.set_num_threads(2)

@@ -16,10 +16,10 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from policy_check import fly  # benchmarks/policy_check.py, beside this script
 
 from mavca import paper
-from mavca.envs import TeleopEnv
-from mavca.evaluation import fly_trial, load_policy, policy_image_size
+from mavca.evaluation import load_policy
 from mavca.worlds import make_world
 
 FIRST_SEED = 10**6 + 10  # past the 10 corridors of training's own held-out evaluation
@@ -34,12 +34,9 @@ def trial(args: tuple[str, int, float]) -> tuple[bool, float]:
     path, k, v_d = args
     if path not in _MODELS:
         _MODELS[path] = load_policy(path)
-    model = _MODELS[path]
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
-    env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
-    fields, _ = fly_trial(env, model, seed=k)
-    env.close()
-    return bool(fields["success"]), float(fields["x_final"])
+    run = fly(world, "sac", _MODELS[path], v_d, seed=k)
+    return bool(run["success"]), float(run["x"])
 
 
 def main() -> None:

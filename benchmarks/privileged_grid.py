@@ -106,7 +106,8 @@ def held_out_trial(args: tuple) -> tuple[bool, float]:
     th.set_num_threads(1)
     actor = mlp(grid[0] * grid[1] + 12)
     actor.load_state_dict(state)
-    env = TeleopEnv(world=held_out_worlds(10, 10**6)[k], image_size=IMAGE_SIZE, with_depth=True)
+    world = held_out_worlds(1, 10**6 + k)[0]  # the k-th of training's 10 held-out corridors
+    env = TeleopEnv(world=world, image_size=IMAGE_SIZE, with_depth=True)
     obs, info = env.reset(seed=k)
     done = terminated = False
     while not done:

@@ -207,13 +207,7 @@ def warm_start(
         raise ValueError(f"profile {prof.name!r} has no warm_start (or no pretrain) section")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    common = dict(
-        image_size=tuple(prof.env.image_size),
-        grid=tuple(pre.grid),
-        depth_max=pre.depth_max,
-        speeds=tuple(ws.speeds),
-        expert_temperature=ws.expert_temperature,
-    )
+    common = collect_kwargs(prof)
     report: dict = {"rounds": []}
     t0 = time.time()
 
@@ -300,6 +294,19 @@ def warm_start(
     report["seconds"] = time.time() - t0
     write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
     return report
+
+
+def collect_kwargs(prof: Profile) -> dict:
+    """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
+    depth grid, speeds, expert temperature); the demonstrations add their perturbation."""
+    ws, pre = prof.warm_start, prof.pretrain
+    return dict(
+        image_size=tuple(prof.env.image_size),
+        grid=tuple(pre.grid),
+        depth_max=pre.depth_max,
+        speeds=tuple(ws.speeds),
+        expert_temperature=ws.expert_temperature,
+    )
 
 
 def _transitions(data: dict, obs: np.ndarray, next_obs: np.ndarray) -> dict[str, np.ndarray]:

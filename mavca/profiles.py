@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.policy import ENCODER_DRIVERS, EXTRACTORS
+from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 PROFILE_NAMES = ("smoke", "cpu", "paper")
@@ -238,7 +238,7 @@ class PretrainArgs(_Section):
     def check(self) -> None:
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):
             _positive(getattr(self, key), f"pretrain.{key}")
-        _choice(self.head, ("linear", "grid"), "pretrain.head")
+        _choice(self.head, DEPTH_HEADS, "pretrain.head")
         if self.head == "grid" and self.embed_dim != self.grid[0] * self.grid[1]:
             raise ValueError(
                 f"pretrain.embed_dim must be rows * cols = {self.grid[0] * self.grid[1]} "
