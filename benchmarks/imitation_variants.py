@@ -1,0 +1,218 @@
+"""Variants of the cpu warm start, run from a finished one so that each costs minutes, not the
+half hour of a full warm start. Every variant writes a pixel policy (POLICY.zip) to compare
+with `held_out_check.py`; none touches TL/TU/FP/PG or the probes.
+
+    more-dagger   further DAgger rounds from the warm start's actor, on its aggregated data
+                  (every visited state labelled by the expert, the actor refitted each round)
+    expert        a new warm start (demonstrations, behaviour cloning, DAgger) with another
+                  expert temperature, on the run's fitted encoder (its frames are not refitted)
+    refit         the actor refitted from a fresh initialisation on the run's labelled states,
+                  with another regression loss (mse | l1 | huber)
+
+    python benchmarks/imitation_variants.py more-dagger RUN OUT.zip --rounds 5 --beta 0
+    python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 12
+    python benchmarks/imitation_variants.py refit RUN OUT.zip --loss l1
+
+RUN is a training directory of the cpu profile (`python -m mavca.train --profile cpu --seed 2
+--out runs/cpu/seed_2`), holding encoder.pt, warm_model.zip and transitions.npz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC
+
+from mavca.envs import TeleopEnv
+from mavca.imitation import Actor, collect_kwargs, collect_parallel, fit_actor
+from mavca.policy import load_depth_encoder
+from mavca.profiles import load_profile
+from mavca.train import _SpacesEnv, export_pixel_policy
+from mavca.vecenv import encode_batch
+
+LOSSES = {
+    "mse": th.nn.functional.mse_loss,
+    "l1": th.nn.functional.l1_loss,
+    "huber": lambda a, b: th.nn.functional.smooth_l1_loss(a, b, beta=0.1),
+}
+
+
+def fresh_model(prof, n_features: int, seed: int) -> SAC:  # noqa: ANN001
+    """SAC on feature vectors, as the warm start builds it (untrained)."""
+    feat_space = spaces.Box(-np.inf, np.inf, (n_features,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    return SAC(
+        "MlpPolicy",
+        _SpacesEnv(feat_space, act_space),
+        seed=seed,
+        device="cpu",
+        policy_kwargs={"net_arch": list(prof.policy.net_arch)},
+        buffer_size=1,
+    )
+
+
+def export(model: SAC, run: Path, prof, out: Path) -> None:  # noqa: ANN001
+    with th.no_grad():  # as the warm start leaves it
+        model.policy.actor.log_std.weight.zero_()
+        model.policy.actor.log_std.bias.fill_(prof.warm_start.log_std)
+    obs_space = TeleopEnv(image_size=tuple(prof.env.image_size)).observation_space
+    encoder = load_depth_encoder(run / "encoder.pt")
+    export_pixel_policy(model, encoder, obs_space, prof).save(out)
+
+
+def dagger_rounds(  # noqa: PLR0913
+    model: SAC,
+    run: Path,
+    prof,  # noqa: ANN001
+    feats: list,
+    acts: list,
+    rounds: int,
+    beta: float,
+    seeds: tuple[int, int],
+    workers: int,
+    out: Path,
+    temperature: float | None = None,
+) -> None:
+    """`rounds` DAgger rounds (warm_start's dagger_steps each) from the model's actor, the
+    expert at `temperature` (None: the profile's); feats and acts grow in place. Round r
+    flies with seed seeds[0] + r and fits with seed seeds[1] + r."""
+    ws, common = prof.warm_start, collect_kwargs(prof)
+    if temperature is not None:
+        common["expert_temperature"] = temperature
+    actor, t0 = Actor(model.policy.actor), time.time()
+    for r in range(rounds):
+        actor_path = out.with_suffix(".actor.pt")
+        th.save(actor.eval(), actor_path)
+        fresh = collect_parallel(
+            ws.dagger_steps,
+            workers,
+            seeds[0] + r,
+            actor_path=str(actor_path),
+            encoder_path=str(run / "encoder.pt"),
+            beta=beta,
+            **common,
+        )
+        feats.append(fresh["feature"])
+        acts.append(fresh["action"])
+        losses = fit_actor(
+            actor,
+            np.concatenate(feats),
+            np.concatenate(acts),
+            ws.bc_epochs,
+            ws.bc_batch_size,
+            ws.bc_learning_rate,
+            seed=seeds[1] + r,
+        )
+        row = {
+            "round": r,
+            "episodes": int(fresh["stats"][0]),
+            "successes": int(fresh["stats"][1]),
+            "bc_loss": losses[-1],
+            "samples": int(sum(map(len, acts))),
+            "seconds": round(time.time() - t0),
+        }
+        print(json.dumps(row), flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("variant", choices=["more-dagger", "expert", "refit"])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--rounds", type=int, default=5, help="more-dagger: DAgger rounds")
+    parser.add_argument("--beta", type=float, default=0.0, help="more-dagger: expert share")
+    parser.add_argument("--temperature", type=float, default=12.0, help="expert: softmin T")
+    parser.add_argument("--loss", choices=sorted(LOSSES), default="l1", help="refit: loss")
+    parser.add_argument("--seed", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=2, help="processes that fly episodes")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    prof = load_profile("cpu")
+    ws = prof.warm_start
+    with np.load(args.run / "transitions.npz") as z:
+        feats, acts = [z["obs"]], [z["label"]]
+
+    if args.variant == "more-dagger":
+        model = SAC.load(args.run / "warm_model.zip", device="cpu")
+        seeds = (args.seed + 100, args.seed + 50)
+        dagger_rounds(
+            model,
+            args.run,
+            prof,
+            feats,
+            acts,
+            args.rounds,
+            args.beta,
+            seeds,
+            args.workers,
+            args.out,
+        )
+    elif args.variant == "expert":
+        common = dict(collect_kwargs(prof), expert_temperature=args.temperature)
+        encoder = load_depth_encoder(args.run / "encoder.pt")
+        demos = collect_parallel(
+            ws.demo_steps,
+            args.workers,
+            args.seed,
+            noise_std=tuple(ws.noise_std),
+            noise_rho=ws.noise_rho,
+            **common,
+        )
+        print(f"demos: {demos['stats'][0]} episodes, {demos['stats'][1]} successes", flush=True)
+        feats = [encode_batch(encoder, demos["image"], demos["state"])]
+        acts = [demos["action"]]
+        del demos
+        model = fresh_model(prof, feats[0].shape[1], args.seed)
+        fit_actor(
+            Actor(model.policy.actor),
+            feats[0],
+            acts[0],
+            ws.bc_epochs,
+            ws.bc_batch_size,
+            ws.bc_learning_rate,
+            seed=args.seed,
+        )
+        dagger_rounds(
+            model,
+            args.run,
+            prof,
+            feats,
+            acts,
+            ws.dagger_rounds,
+            ws.beta,
+            (args.seed + 1, args.seed + 1),
+            args.workers,
+            args.out,
+            temperature=args.temperature,
+        )
+    else:
+        model = fresh_model(prof, feats[0].shape[1], args.seed)
+        actor = Actor(model.policy.actor)
+        x, y = th.as_tensor(feats[0]), th.as_tensor(acts[0])
+        opt = th.optim.Adam(actor.parameters(), lr=ws.bc_learning_rate)
+        gen = th.Generator().manual_seed(0)
+        for epoch in range(ws.bc_epochs):
+            order, total = th.randperm(len(x), generator=gen), 0.0
+            for k in range(0, len(x), ws.bc_batch_size):
+                idx = order[k : k + ws.bc_batch_size]
+                loss = LOSSES[args.loss](actor(x[idx]), y[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += loss.item() * len(idx)
+            print(f"epoch {epoch}: {args.loss} {total / len(x):.4f}", flush=True)
+        with th.no_grad():
+            mse = th.nn.functional.mse_loss(actor(x), y).item()
+        print(f"MSE on the labels {mse:.4f}", flush=True)
+    export(model, args.run, prof, args.out)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
