@@ -11,6 +11,11 @@ field of view are obstacles the camera showed and the policy still flew into; ou
 obstacles it had passed or that it could not see (a memory or field-of-view problem).
 
     python benchmarks/failure_check.py POLICY.zip [--worlds 60] [--speeds 2.0 3.0 3.5]
+    python benchmarks/failure_check.py POLICY.zip --replay 7 23 27 [--speeds 2.0]
+
+--replay flies those corridors again and prints, for the last `--last` steps of each, the
+position, the policy's action and the privileged expert's label for the same state (the
+expert at the cpu profile's temperature; it only labels, the policy flies).
 """
 
 from __future__ import annotations
@@ -74,6 +79,32 @@ def trial(args: tuple[str, int, float]) -> dict | None:
     }
 
 
+def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
+    """Lines describing the last `last` steps of trial k: position, policy action, expert label."""
+    from mavca.expert import Expert
+    from mavca.profiles import load_profile
+
+    model = load_policy(path)
+    world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
+    env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
+    obs, info = env.reset(seed=k)
+    expert = Expert(load_profile("cpu").warm_start.expert_temperature)
+    expert.reset(info["world"])
+    rows, done = [], False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        label = expert.act(obs, info)
+        rows.append(
+            f"  p {np.round(info['position'], 2)}  policy {np.round(action, 2)}  "
+            f"expert {np.round(label, 2)}"
+        )
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    env.close()
+    end = "collision" if info["collision"] else "no collision"
+    return [f"world {k} at {v_d} m/s: {len(rows)} steps, {end}", *rows[-last:]]
+
+
 def summarize(rows: list[dict], n: int) -> str:
     """One paragraph per speed: collisions, share in view, objects hit, mean offset."""
     if not rows:
@@ -95,7 +126,14 @@ def main() -> None:
     parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", default=None, help="also write every collision to this file")
+    parser.add_argument("--replay", type=int, nargs="+", default=None, help="corridors to replay")
+    parser.add_argument("--last", type=int, default=14, help="replay: steps shown before the end")
     args = parser.parse_args()
+    if args.replay:
+        for v_d in args.speeds:
+            for k in args.replay:
+                print("\n".join(replay(args.policy, k, v_d, args.last)), flush=True)
+        return
     out: dict = {}
     with ProcessPoolExecutor(args.workers) as pool:
         for v_d in args.speeds:
