@@ -1,7 +1,8 @@
 """The privileged expert (mavca.expert) on 10 held-out training-like corridors, noisy trials.
 
 The same corridors as training's held-out evaluation (generator seeds from 10^6, never used
-for training); one trial each (seed k), at each evaluation speed.
+for training); one trial each (seed k), at each evaluation speed. Also how high above the
+operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T]   (default: the cpu profile's)
 """
@@ -20,17 +21,18 @@ from mavca.worlds import World, make_world
 N_WORLDS, FIRST_SEED = 10, 10**6
 
 
-def fly(world: World, v_d: float, seed: int, temperature: float) -> bool:
-    """One noisy trial of the expert; True on success."""
+def fly(world: World, v_d: float, seed: int, temperature: float) -> tuple[bool, float]:
+    """One noisy trial of the expert: (success, mean height above the operator's line [m])."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done = Expert(temperature), False
+    expert, done, height = Expert(temperature), False, []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+        height.append(info["position"][2] - info["reference"][2])
         done = terminated or truncated
     env.close()
-    return not (info["collision"] or info["deviation_exceeded"])
+    return not (info["collision"] or info["deviation_exceeded"]), float(np.mean(height))
 
 
 def main() -> None:
@@ -40,8 +42,13 @@ def main() -> None:
     t = parser.parse_args().temperature
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     for v_d in paper.EVAL_SPEEDS:
-        wins = sum(fly(w, v_d, k, t) for k, w in enumerate(worlds))
-        print(f"expert (T = {t}) at {v_d} m/s: {wins} / {N_WORLDS} held-out corridors", flush=True)
+        runs = [fly(w, v_d, k, t) for k, w in enumerate(worlds)]
+        wins, height = sum(ok for ok, _ in runs), np.mean([h for _, h in runs])
+        print(
+            f"expert (T = {t}) at {v_d} m/s: {wins} / {N_WORLDS} held-out corridors, "
+            f"on average {height:.2f} m above the operator's line",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
