@@ -16,7 +16,7 @@ import time
 import torch as th
 
 from mavca import profiles
-from mavca.imitation import collect_kwargs, collect_parallel
+from mavca.imitation import collect_demonstrations
 from mavca.pretrain import fit_depth_encoder
 
 LINEAR = {"head": "linear", "channels": [32, 64, 64], "kernels": [5, 3, 3], "strides": [2, 2, 2]}
@@ -33,16 +33,8 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=20)
     args = parser.parse_args()
     base = profiles.load_profile("cpu")
-    ws = base.warm_start
     t0 = time.time()
-    demos = collect_parallel(
-        args.frames,
-        ws.workers,
-        base.seed,
-        noise_std=tuple(ws.noise_std),
-        noise_rho=ws.noise_rho,
-        **collect_kwargs(base),
-    )
+    demos = collect_demonstrations(base, args.frames, base.warm_start.workers, base.seed)
     print(f"{len(demos['image'])} frames in {time.time() - t0:.0f} s", flush=True)
     th.set_num_threads(2)
     for name, changes in VARIANTS.items():

@@ -26,14 +26,21 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import SAC
 
 from mavca.envs import TeleopEnv
-from mavca.imitation import Actor, collect_kwargs, collect_parallel, fit_actor
+from mavca.imitation import (
+    Actor,
+    collect_demonstrations,
+    collect_kwargs,
+    collect_parallel,
+    feature_model,
+    fit_actor,
+    narrow_policy,
+)
 from mavca.policy import load_depth_encoder
 from mavca.profiles import load_profile
-from mavca.train import _SpacesEnv, export_pixel_policy
+from mavca.train import export_pixel_policy
 from mavca.vecenv import encode_batch
 
 LOSSES = {
@@ -43,24 +50,10 @@ LOSSES = {
 }
 
 
-def fresh_model(prof, n_features: int, seed: int) -> SAC:  # noqa: ANN001
-    """SAC on feature vectors, as the warm start builds it (untrained)."""
-    feat_space = spaces.Box(-np.inf, np.inf, (n_features,), np.float32)
-    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-    return SAC(
-        "MlpPolicy",
-        _SpacesEnv(feat_space, act_space),
-        seed=seed,
-        device="cpu",
-        policy_kwargs={"net_arch": list(prof.policy.net_arch)},
-        buffer_size=1,
-    )
-
-
 def export(model: SAC, run: Path, prof, out: Path) -> None:  # noqa: ANN001
-    with th.no_grad():  # as the warm start leaves it
-        model.policy.actor.log_std.weight.zero_()
-        model.policy.actor.log_std.bias.fill_(prof.warm_start.log_std)
+    """The fitted feature model as a pixel policy on the run's encoder, its std as the warm
+    start leaves it."""
+    narrow_policy(model, prof.warm_start.log_std)
     obs_space = TeleopEnv(image_size=tuple(prof.env.image_size)).observation_space
     encoder = load_depth_encoder(run / "encoder.pt")
     export_pixel_policy(model, encoder, obs_space, prof).save(out)
@@ -140,35 +133,17 @@ def main() -> None:
 
     if args.variant == "more-dagger":
         model = SAC.load(args.run / "warm_model.zip", device="cpu")
-        seeds = (args.seed + 100, args.seed + 50)
-        dagger_rounds(
-            model,
-            args.run,
-            prof,
-            feats,
-            acts,
-            args.rounds,
-            args.beta,
-            seeds,
-            args.workers,
-            args.out,
-        )
+        dagger = (args.rounds, args.beta, (args.seed + 100, args.seed + 50), None)
     elif args.variant == "expert":
-        common = dict(collect_kwargs(prof), expert_temperature=args.temperature)
         encoder = load_depth_encoder(args.run / "encoder.pt")
-        demos = collect_parallel(
-            ws.demo_steps,
-            args.workers,
-            args.seed,
-            noise_std=tuple(ws.noise_std),
-            noise_rho=ws.noise_rho,
-            **common,
+        demos = collect_demonstrations(
+            prof, ws.demo_steps, args.workers, args.seed, expert_temperature=args.temperature
         )
         print(f"demos: {demos['stats'][0]} episodes, {demos['stats'][1]} successes", flush=True)
         feats = [encode_batch(encoder, demos["image"], demos["state"])]
         acts = [demos["action"]]
         del demos
-        model = fresh_model(prof, feats[0].shape[1], args.seed)
+        model = feature_model(prof, feats[0].shape[1], args.seed)
         fit_actor(
             Actor(model.policy.actor),
             feats[0],
@@ -178,38 +153,41 @@ def main() -> None:
             ws.bc_learning_rate,
             seed=args.seed,
         )
+        dagger = (ws.dagger_rounds, ws.beta, (args.seed + 1, args.seed + 1), args.temperature)
+    else:
+        model = feature_model(prof, feats[0].shape[1], args.seed)
+        actor = Actor(model.policy.actor)
+        losses = fit_actor(
+            actor,
+            feats[0],
+            acts[0],
+            ws.bc_epochs,
+            ws.bc_batch_size,
+            ws.bc_learning_rate,
+            seed=0,
+            loss_fn=LOSSES[args.loss],
+        )
+        for epoch, loss in enumerate(losses):
+            print(f"epoch {epoch}: {args.loss} {loss:.4f}", flush=True)
+        with th.no_grad():
+            x, y = th.as_tensor(feats[0]), th.as_tensor(acts[0])
+            print(f"MSE on the labels {th.nn.functional.mse_loss(actor(x), y).item():.4f}")
+        dagger = None
+    if dagger is not None:
+        rounds, beta, seeds, temperature = dagger
         dagger_rounds(
             model,
             args.run,
             prof,
             feats,
             acts,
-            ws.dagger_rounds,
-            ws.beta,
-            (args.seed + 1, args.seed + 1),
+            rounds,
+            beta,
+            seeds,
             args.workers,
             args.out,
-            temperature=args.temperature,
+            temperature=temperature,
         )
-    else:
-        model = fresh_model(prof, feats[0].shape[1], args.seed)
-        actor = Actor(model.policy.actor)
-        x, y = th.as_tensor(feats[0]), th.as_tensor(acts[0])
-        opt = th.optim.Adam(actor.parameters(), lr=ws.bc_learning_rate)
-        gen = th.Generator().manual_seed(0)
-        for epoch in range(ws.bc_epochs):
-            order, total = th.randperm(len(x), generator=gen), 0.0
-            for k in range(0, len(x), ws.bc_batch_size):
-                idx = order[k : k + ws.bc_batch_size]
-                loss = LOSSES[args.loss](actor(x[idx]), y[idx])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                total += loss.item() * len(idx)
-            print(f"epoch {epoch}: {args.loss} {total / len(x):.4f}", flush=True)
-        with th.no_grad():
-            mse = th.nn.functional.mse_loss(actor(x), y).item()
-        print(f"MSE on the labels {mse:.4f}", flush=True)
     export(model, args.run, prof, args.out)
     print(f"wrote {args.out}")
 

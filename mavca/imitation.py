@@ -158,8 +158,10 @@ def fit_actor(
     batch_size: int,
     learning_rate: float,
     seed: int = 0,
+    loss_fn=th.nn.functional.mse_loss,  # noqa: ANN001
 ) -> list[float]:
-    """MSE regression of the squashed mean on the expert's actions; returns the epoch losses."""
+    """Regression of the squashed mean on the expert's actions (MSE unless `loss_fn` says
+    otherwise); returns the epoch losses."""
     th.manual_seed(seed)
     x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
     opt = th.optim.Adam(actor.parameters(), lr=learning_rate)
@@ -170,7 +172,7 @@ def fit_actor(
         total = 0.0
         for k in range(0, len(x), batch_size):
             idx = order[k : k + batch_size]
-            loss = th.nn.functional.mse_loss(actor(x[idx]), y[idx])
+            loss = loss_fn(actor(x[idx]), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -193,12 +195,10 @@ def warm_start(
     out_dir: encoder.pt, warm_model.zip (SAC on features, actor fitted), warm_policy.zip (the
     same as a pixel policy), transitions.npz (every step flown, for SAC's replay buffer) and
     warm_start.json (every round's numbers)."""
-    from stable_baselines3 import SAC
-
     from mavca.atomic import write_atomic
     from mavca.policy import save_depth_encoder
     from mavca.pretrain import fit_depth_encoder
-    from mavca.train import _SpacesEnv, export_pixel_policy
+    from mavca.train import export_pixel_policy
     from mavca.vecenv import encode_batch
 
     prof = load_profile(profile)
@@ -211,14 +211,7 @@ def warm_start(
     report: dict = {"rounds": []}
     t0 = time.time()
 
-    demos = collect_parallel(
-        ws.demo_steps,
-        ws.workers,
-        prof.seed,
-        noise_std=tuple(ws.noise_std),
-        noise_rho=ws.noise_rho,
-        **common,
-    )
+    demos = collect_demonstrations(prof, ws.demo_steps, ws.workers, prof.seed)
     report["demos"] = {
         "steps": len(demos["action"]),
         "episodes": int(demos["stats"][0]),
@@ -240,17 +233,7 @@ def warm_start(
         )
     ]
     del demos
-    n_feat = features[0].shape[1]
-    feat_space = spaces.Box(-np.inf, np.inf, (n_feat,), np.float32)
-    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-    model = SAC(
-        "MlpPolicy",
-        _SpacesEnv(feat_space, act_space),
-        seed=prof.seed,
-        device="cpu",
-        policy_kwargs={"net_arch": list(prof.policy.net_arch)},
-        buffer_size=1,
-    )
+    model = feature_model(prof, features[0].shape[1], prof.seed)
     actor = Actor(model.policy.actor)
     for r in range(ws.dagger_rounds + 1):
         losses = fit_actor(
@@ -283,9 +266,7 @@ def warm_start(
         report["rounds"].append(row)
         log(f"[warm] round {row}")
 
-    with th.no_grad():  # a narrow policy std, so that SAC's stochastic actions stay near it
-        model.policy.actor.log_std.weight.zero_()
-        model.policy.actor.log_std.bias.fill_(ws.log_std)
+    narrow_policy(model, ws.log_std)
     model.save(out / "warm_model.zip")
     obs_space = TeleopEnv(image_size=common["image_size"]).observation_space
     export_pixel_policy(model, encoder, obs_space, prof).save(out / "warm_policy.zip")
@@ -294,6 +275,43 @@ def warm_start(
     report["seconds"] = time.time() - t0
     write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
     return report
+
+
+def collect_demonstrations(
+    prof: Profile, n_steps: int, workers: int, seed: int, **changes
+) -> dict[str, np.ndarray]:  # noqa: ANN003
+    """The warm start's demonstrations: the expert flies, perturbed by the profile's AR(1)
+    noise (`collect_parallel`); `changes` override `collect`'s other arguments."""
+    ws = prof.warm_start
+    kwargs = dict(collect_kwargs(prof), noise_std=tuple(ws.noise_std), noise_rho=ws.noise_rho)
+    return collect_parallel(n_steps, workers, seed, **dict(kwargs, **changes))
+
+
+def feature_model(prof: Profile, n_features: int, seed: int):  # noqa: ANN201
+    """An untrained SAC on feature vectors [embedding, state] with the profile's heads: the
+    model whose actor behaviour cloning fits."""
+    from stable_baselines3 import SAC
+
+    from mavca.train import _SpacesEnv
+
+    feat_space = spaces.Box(-np.inf, np.inf, (n_features,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    return SAC(
+        "MlpPolicy",
+        _SpacesEnv(feat_space, act_space),
+        seed=seed,
+        device="cpu",
+        policy_kwargs={"net_arch": list(prof.policy.net_arch)},
+        buffer_size=1,
+    )
+
+
+def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
+    """Set the actor's log std to `log_std` everywhere (state-independent), so that SAC's
+    stochastic actions stay near the fitted mean."""
+    with th.no_grad():
+        model.policy.actor.log_std.weight.zero_()
+        model.policy.actor.log_std.bias.fill_(log_std)
 
 
 def collect_kwargs(prof: Profile) -> dict:
