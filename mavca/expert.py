@@ -14,10 +14,15 @@ clearance to the nearest obstacle (distance transform of the free grid, C = EXPE
 the plan hugs the line where nothing is in the way and passes obstacles with room to spare.
 Cells within MAV radius + EXPERT_MARGIN of a primitive are blocked.
 
-Each step the controller rolls out candidate lateral/vertical jerk sequences (EXPERT_LEVELS for
-the first EXPERT_PHASE steps, then -1/0/1, over EXPERT_HORIZON steps) with the exact triple
-integrator, penalises those that enter a blocked cell, scores the rest by the cost-to-go where
-they end, and applies the softmin-weighted first move (a smooth label to imitate). The forward
+Each step the controller rolls out candidate lateral/vertical jerk sequences with the exact
+triple integrator, penalises those that enter a blocked cell, scores the rest by the cost-to-go
+where they end, and applies the softmin-weighted first move (a smooth label to imitate). Two
+candidate families (`rollouts`):
+- "switch": EXPERT_LEVELS for the first EXPERT_PHASE steps, then -1/0/1, over EXPERT_HORIZON
+  steps (2.4 s). A level held for longer leaves the corridor, so the look-ahead stays short.
+- "brake": EXPERT_LEVELS for EXPERT_BRAKE_HOLDS steps, then the cascade brakes the lateral and
+  vertical motion to rest, over EXPERT_BRAKE_HORIZON steps (4 s): a longer look-ahead whose
+  candidates stay near where the manoeuvre ends. The forward
 axis tracks v_d plus a correction of the lag behind p_r through the baseline's velocity and
 acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the expert can
 label any state the policy visits.
@@ -50,6 +55,9 @@ EXPERT_TEMPERATURE = 2.0  # default softmin temperature over candidate scores (0
 EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
 EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
+EXPERT_BRAKE_HOLDS = (2, 4, 6)  # "brake" rollouts: steps the first level is held
+EXPERT_BRAKE_HORIZON = 20  # "brake" rollouts: steps of each candidate (4 s)
+EXPERT_ROLLOUTS = ("switch", "brake")  # candidate families (see the module docstring)
 
 
 class Plan:
@@ -173,10 +181,11 @@ class Expert:
     plans are cached per world.
     """
 
-    def __init__(self, temperature: float = EXPERT_TEMPERATURE) -> None:
+    def __init__(self, temperature: float = EXPERT_TEMPERATURE, rollouts: str = "switch") -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
-        self.temperature = float(temperature)
+        _check_rollouts(rollouts)
+        self.temperature, self.rollouts = float(temperature), rollouts
         self._plans: dict[int, Plan] = {}
         self.world: World | None = None
 
@@ -198,7 +207,12 @@ class Expert:
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world)
-        return expert_action(plan, info, self.temperature)
+        return expert_action(plan, info, self.temperature, self.rollouts)
+
+
+def _check_rollouts(rollouts: str) -> None:
+    if rollouts not in EXPERT_ROLLOUTS:
+        raise ValueError(f"rollouts must be one of {EXPERT_ROLLOUTS}, got {rollouts!r}")
 
 
 def _candidates() -> np.ndarray:
@@ -217,11 +231,20 @@ def _candidates() -> np.ndarray:
 _CANDIDATES = _candidates()
 
 
-def expert_action(plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERATURE) -> np.ndarray:
+_BRAKE_FIRST = np.array(
+    [(a, b, hold) for a in EXPERT_LEVELS for b in EXPERT_LEVELS for hold in EXPERT_BRAKE_HOLDS]
+)
+
+
+def expert_action(
+    plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERATURE, rollouts: str = "switch"
+) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
-    cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidate
-    sequences' first moves, scored by whether their rollouts (exact triple integrator) stay
-    clear and by the cost-to-go where they end; temperature 0 takes the best one."""
+    cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
+    first moves (`rollouts`: "switch" or "brake", see the module docstring), scored by whether
+    their rollouts (exact triple integrator) stay clear and by the cost-to-go where they end;
+    temperature 0 takes the best one."""
+    _check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -231,25 +254,32 @@ def expert_action(plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERA
     u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
     u_x /= paper.J_MAX
 
-    seqs = _CANDIDATES
-    k, h = seqs.shape[:2]
-    dt = paper.DT
+    if rollouts == "switch":
+        first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
+    else:
+        first_moves, horizon = _BRAKE_FIRST[:, :2], EXPERT_BRAKE_HORIZON
+    k, dt = len(first_moves), paper.DT
     pos = np.tile(p, (k, 1))
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
     penalty = np.zeros(k)
-    for step in range(h):
+    for step in range(horizon):
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
-        u[:, 1:] = seqs[:, step] * paper.J_MAX
+        if rollouts == "switch":
+            u[:, 1:] = _CANDIDATES[:, step] * paper.J_MAX
+        else:
+            hold = (step < _BRAKE_FIRST[:, 2])[:, None]
+            brake = cascade(np.zeros((k, 3)), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
+            u[:, 1:] = np.where(hold, first_moves * paper.J_MAX, brake[:, 1:])
         halfway = dynamics.integrate_jerk(pos, vel, acc, u, dt / 2)[0]
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
         for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
     score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
     if temperature <= 0.0:
-        first = seqs[int(np.argmin(score)), 0]
+        first = first_moves[int(np.argmin(score))]
     else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
         w = np.exp(-(score - score.min()) / temperature)
-        first = (w[:, None] * seqs[:, 0]).sum(axis=0) / w.sum()
+        first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
     return np.array([u_x, *first], dtype=np.float32)

@@ -46,6 +46,7 @@ def collect(
     encoder_path: str | None = None,
     beta: float = 1.0,
     expert_temperature: float = EXPERT_TEMPERATURE,
+    expert_rollouts: str = "switch",
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -62,7 +63,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert(expert_temperature)
+    expert = Expert(expert_temperature, expert_rollouts)
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
@@ -316,7 +317,7 @@ def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
 
 def collect_kwargs(prof: Profile) -> dict:
     """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
-    depth grid, speeds, expert temperature); the demonstrations add their perturbation."""
+    depth grid, speeds, the expert's temperature and rollouts); the demonstrations add their perturbation."""
     ws, pre = prof.warm_start, prof.pretrain
     return dict(
         image_size=tuple(prof.env.image_size),
@@ -324,6 +325,7 @@ def collect_kwargs(prof: Profile) -> dict:
         depth_max=pre.depth_max,
         speeds=tuple(ws.speeds),
         expert_temperature=ws.expert_temperature,
+        expert_rollouts=ws.expert_rollouts,
     )
 
 

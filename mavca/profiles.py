@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
+from mavca.expert import EXPERT_ROLLOUTS
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
@@ -286,6 +287,8 @@ class WarmStartArgs(_Section):
     """processes that fly the warm-start episodes"""
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
+    expert_rollouts: str = "switch"
+    """the expert's candidate family: "switch" (2.4 s) or "brake" (4 s; mavca.expert)"""
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
@@ -293,6 +296,11 @@ class WarmStartArgs(_Section):
         if not self.expert_temperature >= 0.0:
             raise ValueError(
                 f"warm_start.expert_temperature must be >= 0, got {self.expert_temperature}"
+            )
+        if self.expert_rollouts not in EXPERT_ROLLOUTS:
+            raise ValueError(
+                f"warm_start.expert_rollouts must be one of {EXPERT_ROLLOUTS}, "
+                f"got {self.expert_rollouts!r}"
             )
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
