@@ -15,7 +15,7 @@ obstacles it had passed or that it could not see (a memory or field-of-view prob
 
 --replay flies those corridors again and prints, for the last `--last` steps of each, the
 position, the policy's action and the privileged expert's label for the same state (the
-expert at the cpu profile's temperature; it only labels, the policy flies).
+expert at the cpu profile's temperature and rollouts; it only labels, the policy flies).
 """
 
 from __future__ import annotations
@@ -88,7 +88,8 @@ def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
     env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
     obs, info = env.reset(seed=k)
-    expert = Expert(load_profile("cpu").warm_start.expert_temperature)
+    ws = load_profile("cpu").warm_start
+    expert = Expert(ws.expert_temperature, ws.expert_rollouts)
     expert.reset(info["world"])
     rows, done = [], False
     while not done:

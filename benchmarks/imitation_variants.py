@@ -5,12 +5,14 @@ with `held_out_check.py`; none touches TL/TU/FP/PG or the probes.
     more-dagger   further DAgger rounds from the warm start's actor, on its aggregated data
                   (every visited state labelled by the expert, the actor refitted each round)
     expert        a new warm start (demonstrations, behaviour cloning, DAgger) with another
-                  expert temperature, on the run's fitted encoder (its frames are not refitted)
+                  expert temperature or candidate family, on the run's fitted encoder (its
+                  frames are not refitted)
     refit         the actor refitted from a fresh initialisation on the run's labelled states,
                   with another regression loss (mse | l1 | huber)
 
     python benchmarks/imitation_variants.py more-dagger RUN OUT.zip --rounds 5 --beta 0
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 12
+    python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --rollouts brake
     python benchmarks/imitation_variants.py refit RUN OUT.zip --loss l1
 
 RUN is a training directory of the cpu profile (`python -m mavca.train --profile cpu --seed 2
@@ -29,6 +31,7 @@ import torch as th
 from stable_baselines3 import SAC
 
 from mavca.envs import TeleopEnv
+from mavca.expert import EXPERT_ROLLOUTS
 from mavca.imitation import (
     Actor,
     collect_demonstrations,
@@ -70,14 +73,12 @@ def dagger_rounds(  # noqa: PLR0913
     seeds: tuple[int, int],
     workers: int,
     out: Path,
-    temperature: float | None = None,
+    expert: dict | None = None,
 ) -> None:
     """`rounds` DAgger rounds (warm_start's dagger_steps each) from the model's actor, the
-    expert at `temperature` (None: the profile's); feats and acts grow in place. Round r
-    flies with seed seeds[0] + r and fits with seed seeds[1] + r."""
-    ws, common = prof.warm_start, collect_kwargs(prof)
-    if temperature is not None:
-        common["expert_temperature"] = temperature
+    expert as the profile's but for `expert` (collect's expert_* arguments); feats and acts
+    grow in place. Round r flies with seed seeds[0] + r and fits with seed seeds[1] + r."""
+    ws, common = prof.warm_start, collect_kwargs(prof) | (expert or {})
     actor, t0 = Actor(model.policy.actor), time.time()
     for r in range(rounds):
         actor_path = out.with_suffix(".actor.pt")
@@ -121,6 +122,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5, help="more-dagger: DAgger rounds")
     parser.add_argument("--beta", type=float, default=0.0, help="more-dagger: expert share")
     parser.add_argument("--temperature", type=float, default=12.0, help="expert: softmin T")
+    parser.add_argument(
+        "--rollouts", choices=EXPERT_ROLLOUTS, default="switch", help="expert: candidates"
+    )
     parser.add_argument("--loss", choices=sorted(LOSSES), default="l1", help="refit: loss")
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2, help="processes that fly episodes")
@@ -136,9 +140,8 @@ def main() -> None:
         dagger = (args.rounds, args.beta, (args.seed + 100, args.seed + 50), None)
     elif args.variant == "expert":
         encoder = load_depth_encoder(args.run / "encoder.pt")
-        demos = collect_demonstrations(
-            prof, ws.demo_steps, args.workers, args.seed, expert_temperature=args.temperature
-        )
+        expert = {"expert_temperature": args.temperature, "expert_rollouts": args.rollouts}
+        demos = collect_demonstrations(prof, ws.demo_steps, args.workers, args.seed, **expert)
         print(f"demos: {demos['stats'][0]} episodes, {demos['stats'][1]} successes", flush=True)
         feats = [encode_batch(encoder, demos["image"], demos["state"])]
         acts = [demos["action"]]
@@ -153,7 +156,7 @@ def main() -> None:
             ws.bc_learning_rate,
             seed=args.seed,
         )
-        dagger = (ws.dagger_rounds, ws.beta, (args.seed + 1, args.seed + 1), args.temperature)
+        dagger = (ws.dagger_rounds, ws.beta, (args.seed + 1, args.seed + 1), expert)
     else:
         model = feature_model(prof, feats[0].shape[1], args.seed)
         actor = Actor(model.policy.actor)
@@ -174,7 +177,7 @@ def main() -> None:
             print(f"MSE on the labels {th.nn.functional.mse_loss(actor(x), y).item():.4f}")
         dagger = None
     if dagger is not None:
-        rounds, beta, seeds, temperature = dagger
+        rounds, beta, seeds, expert = dagger
         dagger_rounds(
             model,
             args.run,
@@ -186,7 +189,7 @@ def main() -> None:
             seeds,
             args.workers,
             args.out,
-            temperature=temperature,
+            expert=expert,
         )
     export(model, args.run, prof, args.out)
     print(f"wrote {args.out}")

@@ -287,7 +287,7 @@ class WarmStartArgs(_Section):
     """processes that fly the warm-start episodes"""
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
-    expert_rollouts: str = "switch"
+    expert_rollouts: str
     """the expert's candidate family: "switch" (2.4 s) or "brake" (4 s; mavca.expert)"""
 
     def check(self) -> None:

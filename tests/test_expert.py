@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from mavca import paper
 from mavca.envs import TeleopEnv
@@ -35,10 +36,10 @@ def test_plan_goes_through_the_gap_and_back_to_the_line():
     assert np.isinf(plan.cost_to_go[plan.index(np.array([15.0, 0.0, 0.0]))])  # the wall
 
 
-def _fly(world: World, v_d: float, seed: int) -> dict:
+def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch") -> dict:
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
     obs, info = env.reset(seed=seed)
-    expert, path, done = Expert(), [], False
+    expert, path, done = Expert(rollouts=rollouts), [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         path.append(info["position"])
@@ -51,39 +52,65 @@ def _fly(world: World, v_d: float, seed: int) -> dict:
     }
 
 
-def test_expert_flies_through_the_gap_at_every_speed():
+@pytest.mark.parametrize("rollouts", ["switch", "brake"])
+def test_expert_flies_through_the_gap_at_every_speed(rollouts):
     world = _gap_world(-4.0)
     for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):
-        run = _fly(world, v_d, seed)
+        run = _fly(world, v_d, seed, rollouts)
         assert not run["collision"] and not run["deviation"], v_d
         near = run["path"][np.argmin(np.abs(run["path"][:, 0] - 15.0))]
         assert abs(near[1] + 4.0) < 1.5
 
 
 def test_expert_needs_the_world():
-    import pytest
-
     with pytest.raises(ValueError, match="world"):
         Expert().act({}, {"position": np.zeros(3)})
 
 
 def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_gap():
-    import pytest
-
     from mavca.expert import EXPERT_LEVELS
 
     world = _gap_world(-4.0)
     info = {
         "world": world,
-        "position": np.array([8.0, 0.0, 0.0]),
+        "position": np.array([4.0, 0.0, 0.0]),
         "velocity": np.array([2.0, 0.0, 0.0]),
         "acceleration": np.zeros(3),
         "v_d": np.array([2.0, 0.0, 0.0]),
-        "reference": np.array([8.0, 0.0, 0.0]),
+        "reference": np.array([4.0, 0.0, 0.0]),
     }
-    argmin = Expert(temperature=0.0).act({}, info)
-    assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
-    for t in (0.0, 2.0, 6.0):
-        assert Expert(temperature=t).act({}, info)[1] < -0.1  # towards the gap at y = -4
+    for rollouts in ("switch", "brake"):
+        argmin = Expert(temperature=0.0, rollouts=rollouts).act({}, info)
+        assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
+        for t in (0.0, 2.0, 6.0):  # towards the gap at y = -4
+            assert Expert(temperature=t, rollouts=rollouts).act({}, info)[1] < -0.1
     with pytest.raises(ValueError, match="temperature must be >= 0"):
         Expert(temperature=-1.0)
+    with pytest.raises(ValueError, match=r"rollouts must be one of \('switch', 'brake'\)"):
+        Expert(rollouts="coast")
+
+
+def test_brake_rollouts_end_near_the_manoeuvre():
+    """From lateral rest, every "brake" candidate ends its 4 s rollout within 7 m of its start
+    laterally and slower than 1 m/s (peak 2.9 m/s), where holding full jerk for 4 s travels
+    21 m: what lets it look further ahead than a held level without leaving the corridor."""
+    from mavca import baseline, dynamics
+    from mavca.expert import _BRAKE_FIRST, EXPERT_BRAKE_HORIZON, EXPERT_K_A, EXPERT_K_V
+
+    k = len(_BRAKE_FIRST)
+    pos, vel, acc = np.zeros((k, 3)), np.tile([2.0, 0.0, 0.0], (k, 1)), np.zeros((k, 3))
+    for step in range(EXPERT_BRAKE_HORIZON):
+        brake = baseline.cascade(np.zeros((k, 3)), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
+        hold = (step < _BRAKE_FIRST[:, 2])[:, None]
+        u = np.where(hold, _BRAKE_FIRST[:, :2] * paper.J_MAX, brake[:, 1:])
+        u = np.column_stack([np.zeros(k), u])
+        pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, paper.DT)
+    assert np.abs(pos[:, 1:]).max() < 7.0 and np.abs(vel[:, 1:]).max() < 1.0
+    held = dynamics.integrate_jerk(
+        np.zeros(3),
+        np.array([2.0, 0.0, 0.0]),
+        np.zeros(3),
+        np.array([0, paper.J_MAX, 0]),
+        EXPERT_BRAKE_HORIZON * paper.DT,
+    )[0]
+    assert held[1] > 20.0

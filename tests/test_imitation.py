@@ -30,6 +30,7 @@ WARM = {
     "bc_weight": 0.4,
     "workers": 1,
     "expert_temperature": 6.0,
+    "expert_rollouts": "switch",
 }
 
 

@@ -88,6 +88,11 @@ def test_bad_values_name_the_valid_ones(changes, message):
         P.with_changes("smoke", **changes)
 
 
+def test_bad_expert_rollouts_name_the_valid_ones():
+    with pytest.raises(ValueError, match=r"expert_rollouts must be one of \('switch', 'brake'\)"):
+        P.with_changes("cpu", warm_start={"expert_rollouts": "coast"})
+
+
 def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
     p = P.with_changes("cpu", sac={"batch_size": 32, "gamma": 1}, total_steps=10)
     assert p.sac.batch_size == 32 and p.sac.gamma == 1.0 and isinstance(p.sac.gamma, float)

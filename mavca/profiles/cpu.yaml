@@ -81,6 +81,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   workers: 2
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
+  expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
 pipeline:

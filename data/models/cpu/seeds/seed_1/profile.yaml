@@ -156,3 +156,4 @@ warm_start:
   bc_weight: 0.4
   workers: 2
   expert_temperature: 6.0
+  expert_rollouts: switch
