@@ -5,14 +5,15 @@ with `held_out_check.py`; none touches TL/TU/FP/PG or the probes.
     more-dagger   further DAgger rounds from the warm start's actor, on its aggregated data
                   (every visited state labelled by the expert, the actor refitted each round)
     expert        a new warm start (demonstrations, behaviour cloning, DAgger) with another
-                  expert temperature or candidate family, on the run's fitted encoder (its
-                  frames are not refitted)
+                  expert temperature, candidate family or planning reach, on the run's fitted
+                  encoder (its frames are not refitted)
     refit         the actor refitted from a fresh initialisation on the run's labelled states,
                   with another regression loss (mse | l1 | huber)
 
     python benchmarks/imitation_variants.py more-dagger RUN OUT.zip --rounds 5 --beta 0
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 12
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --rollouts brake
+    python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --reach 20
     python benchmarks/imitation_variants.py refit RUN OUT.zip --loss l1
 
 RUN is a training directory of the cpu profile (`python -m mavca.train --profile cpu --seed 2
@@ -125,6 +126,9 @@ def main() -> None:
     parser.add_argument(
         "--rollouts", choices=EXPERT_ROLLOUTS, default="switch", help="expert: candidates"
     )
+    parser.add_argument(
+        "--reach", type=float, default=None, help="expert: plan only this far ahead [m]"
+    )
     parser.add_argument("--loss", choices=sorted(LOSSES), default="l1", help="refit: loss")
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2, help="processes that fly episodes")
@@ -140,7 +144,11 @@ def main() -> None:
         dagger = (args.rounds, args.beta, (args.seed + 100, args.seed + 50), None)
     elif args.variant == "expert":
         encoder = load_depth_encoder(args.run / "encoder.pt")
-        expert = {"expert_temperature": args.temperature, "expert_rollouts": args.rollouts}
+        expert = {
+            "expert_temperature": args.temperature,
+            "expert_rollouts": args.rollouts,
+            "expert_reach": args.reach,
+        }
         demos = collect_demonstrations(prof, ws.demo_steps, args.workers, args.seed, **expert)
         print(f"demos: {demos['stats'][0]} episodes, {demos['stats'][1]} successes", flush=True)
         feats = [encode_batch(encoder, demos["image"], demos["state"])]

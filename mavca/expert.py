@@ -22,7 +22,12 @@ candidate families (`rollouts`):
   steps (2.4 s). A level held for longer leaves the corridor, so the look-ahead stays short.
 - "brake": EXPERT_LEVELS for EXPERT_BRAKE_HOLDS steps, then the cascade brakes the lateral and
   vertical motion to rest, over EXPERT_BRAKE_HORIZON steps (4 s): a longer look-ahead whose
-  candidates stay near where the manoeuvre ends. The forward
+  candidates stay near where the manoeuvre ends.
+
+With `reach` set, the expert plans only on what lies within `reach` metres ahead of it (and
+EXPERT_BEHIND behind): one plan per EXPERT_REPLAN-metre stretch of x, whose goal is the slice at
+the window's end. Its labels then depend only on obstacles within the camera's depth range, not
+on the whole corridor (a label stays a function of the state: the window is fixed by x). The forward
 axis tracks v_d plus a correction of the lag behind p_r through the baseline's velocity and
 acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the expert can
 label any state the policy visits.
@@ -37,7 +42,7 @@ from scipy import ndimage
 
 from mavca import dynamics, metrics, paper
 from mavca.baseline import cascade
-from mavca.worlds.primitives import World
+from mavca.worlds.primitives import Primitive, World
 
 EXPERT_VOXEL = 0.5  # grid of the plan [m] (the S-DOD grid)
 EXPERT_MARGIN = 0.3  # blocked within MAV radius + this of an obstacle [m]
@@ -58,6 +63,8 @@ EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
 EXPERT_BRAKE_HOLDS = (2, 4, 6)  # "brake" rollouts: steps the first level is held
 EXPERT_BRAKE_HORIZON = 20  # "brake" rollouts: steps of each candidate (4 s)
 EXPERT_ROLLOUTS = ("switch", "brake")  # candidate families (see the module docstring)
+EXPERT_REPLAN = 2.0  # windowed plans (reach): a new window every this many metres of x [m]
+EXPERT_BEHIND = 2.0  # windowed plans: obstacles kept behind the window's start [m]
 
 
 class Plan:
@@ -181,20 +188,31 @@ class Expert:
     plans are cached per world.
     """
 
-    def __init__(self, temperature: float = EXPERT_TEMPERATURE, rollouts: str = "switch") -> None:
+    def __init__(
+        self,
+        temperature: float = EXPERT_TEMPERATURE,
+        rollouts: str = "switch",
+        reach: float | None = None,
+    ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
         _check_rollouts(rollouts)
-        self.temperature, self.rollouts = float(temperature), rollouts
-        self._plans: dict[int, Plan] = {}
+        if reach is not None and not reach >= 2 * EXPERT_REPLAN:
+            raise ValueError(f"reach must be None (the whole world) or >= {2 * EXPERT_REPLAN} m")
+        self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
+        self._plans: dict[tuple[int, int], Plan] = {}
         self.world: World | None = None
 
-    def plan(self, world: World) -> Plan:
-        key = id(world)
+    def plan(self, world: World, x: float = 0.0) -> Plan:
+        """The plan for position x along the world: the whole world's, or (reach set) that of
+        the window of x's EXPERT_REPLAN-metre stretch."""
+        stretch = -1 if self.reach is None else int(np.floor(x / EXPERT_REPLAN))
+        key = (id(world), stretch)
         if key not in self._plans:
-            if len(self._plans) > 4:
+            if len(self._plans) > 8:
                 self._plans.clear()
-            self._plans[key] = Plan(world)
+            seen = world if stretch < 0 else window(world, stretch * EXPERT_REPLAN, self.reach)
+            self._plans[key] = Plan(seen)
         self.world = world
         return self._plans[key]
 
@@ -206,8 +224,35 @@ class Expert:
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
-        plan = self.plan(world)
+        plan = self.plan(world, float(info["position"][0]))
         return expert_action(plan, info, self.temperature, self.rollouts)
+
+
+def window(world: World, x: float, reach: float) -> World:
+    """The part of `world` an expert at x plans on with `reach`: the primitives whose extent in
+    x meets [x - EXPERT_BEHIND, x + reach], bounds from x - EXPERT_BEHIND, the goal at
+    x + reach (or the world's own end, if nearer)."""
+    lo, hi = world.bounds
+    start, end = x - EXPERT_BEHIND, x + reach
+    kept = tuple(
+        p
+        for p in world.primitives
+        if p.position[0] + _x_half_extent(p) >= start and p.position[0] - _x_half_extent(p) <= end
+    )
+    bounds = ((max(lo[0], start), lo[1], lo[2]), tuple(hi))
+    name = f"{world.name}[{x:g}+{reach:g}]"
+    return World(name, kept, bounds, min(world.x_max, end), outdoor=world.outdoor)
+
+
+def _x_half_extent(p: Primitive) -> float:
+    """Half the extent in x of a primitive (its axis-aligned bounding box's)."""
+    row = np.abs(p.rotation()[0])
+    if p.kind == "box":
+        return float(row @ np.asarray(p.size))
+    if p.kind == "cylinder":
+        radius, half_height = p.size
+        return float(radius * np.sqrt(max(0.0, 1.0 - row[2] ** 2)) + half_height * row[2])
+    return float(p.size[0])
 
 
 def _check_rollouts(rollouts: str) -> None:

@@ -47,6 +47,7 @@ def collect(
     beta: float = 1.0,
     expert_temperature: float = EXPERT_TEMPERATURE,
     expert_rollouts: str = "switch",
+    expert_reach: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -63,7 +64,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert(expert_temperature, expert_rollouts)
+    expert = Expert(expert_temperature, expert_rollouts, expert_reach)
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")

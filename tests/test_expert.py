@@ -36,10 +36,10 @@ def test_plan_goes_through_the_gap_and_back_to_the_line():
     assert np.isinf(plan.cost_to_go[plan.index(np.array([15.0, 0.0, 0.0]))])  # the wall
 
 
-def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch") -> dict:
+def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch", reach=None) -> dict:
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
     obs, info = env.reset(seed=seed)
-    expert, path, done = Expert(rollouts=rollouts), [], False
+    expert, path, done = Expert(rollouts=rollouts, reach=reach), [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         path.append(info["position"])
@@ -52,11 +52,11 @@ def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch") -> dict:
     }
 
 
-@pytest.mark.parametrize("rollouts", ["switch", "brake"])
-def test_expert_flies_through_the_gap_at_every_speed(rollouts):
+@pytest.mark.parametrize(("rollouts", "reach"), [("switch", None), ("brake", None), ("switch", 20)])
+def test_expert_flies_through_the_gap_at_every_speed(rollouts, reach):
     world = _gap_world(-4.0)
     for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):
-        run = _fly(world, v_d, seed, rollouts)
+        run = _fly(world, v_d, seed, rollouts, reach)
         assert not run["collision"] and not run["deviation"], v_d
         near = run["path"][np.argmin(np.abs(run["path"][:, 0] - 15.0))]
         assert abs(near[1] + 4.0) < 1.5
@@ -114,3 +114,21 @@ def test_brake_rollouts_end_near_the_manoeuvre():
         EXPERT_BRAKE_HORIZON * paper.DT,
     )[0]
     assert held[1] > 20.0
+
+
+def test_a_windowed_plan_sees_only_what_lies_within_reach():
+    from mavca.expert import EXPERT_BEHIND, window
+
+    world = _gap_world(-4.0)  # the wall at x = 15
+    before, at = window(world, 0.0, 10.0), window(world, 6.0, 10.0)
+    assert before.x_max == 10.0 and before.bounds[0][0] == -EXPERT_BEHIND
+    assert at.x_max == 16.0 and at.bounds[0][0] == 6.0 - EXPERT_BEHIND
+    assert [p for p in at.primitives if p.label == "" and p.position[0] == 15.0]
+    assert not [p for p in before.primitives if p.position[0] == 15.0]  # not seen yet
+    assert window(world, 35.0, 10.0).x_max == X_MAX  # never past the world's end
+    # Before the wall is in reach the plan stays on the line; once it is, it heads for the gap.
+    expert = Expert(reach=10.0)
+    assert abs(expert.plan(world, 0.0).ahead(np.zeros(3), 8.0)[1]) <= 0.5
+    assert expert.plan(world, 6.0).ahead(np.array([6.0, 0, 0]), 9.0)[1] < -2.0
+    with pytest.raises(ValueError, match="reach must be None"):
+        Expert(reach=1.0)
