@@ -23,14 +23,14 @@ candidate families (`rollouts`):
 - "brake": EXPERT_LEVELS for EXPERT_BRAKE_HOLDS steps, then the cascade brakes the lateral and
   vertical motion to rest, over EXPERT_BRAKE_HORIZON steps (4 s): a longer look-ahead whose
   candidates stay near where the manoeuvre ends.
+The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
+velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
+expert can label any state the policy visits.
 
 With `reach` set, the expert plans only on what lies within `reach` metres ahead of it (and
 EXPERT_BEHIND behind): one plan per EXPERT_REPLAN-metre stretch of x, whose goal is the slice at
 the window's end. Its labels then depend only on obstacles within the camera's depth range, not
-on the whole corridor (a label stays a function of the state: the window is fixed by x). The forward
-axis tracks v_d plus a correction of the lag behind p_r through the baseline's velocity and
-acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the expert can
-label any state the policy visits.
+on the whole corridor (a label stays a function of the state: the window is fixed by x).
 """
 
 from __future__ import annotations
@@ -281,6 +281,17 @@ _BRAKE_FIRST = np.array(
 )
 
 
+def candidate_jerk(rollouts: str, step: int, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """Lateral and vertical jerk (K, 2) [m/s^3] of every candidate of a family at rollout step
+    `step`, from the candidates' velocities and accelerations (K, 3) (the "brake" family
+    brakes through the cascade once its level is no longer held)."""
+    if rollouts == "switch":
+        return _CANDIDATES[:, step] * paper.J_MAX
+    hold = (step < _BRAKE_FIRST[:, 2])[:, None]
+    brake = cascade(np.zeros_like(vel), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
+    return np.where(hold, _BRAKE_FIRST[:, :2] * paper.J_MAX, brake[:, 1:])
+
+
 def expert_action(
     plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERATURE, rollouts: str = "switch"
 ) -> np.ndarray:
@@ -311,12 +322,7 @@ def expert_action(
     for step in range(horizon):
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
-        if rollouts == "switch":
-            u[:, 1:] = _CANDIDATES[:, step] * paper.J_MAX
-        else:
-            hold = (step < _BRAKE_FIRST[:, 2])[:, None]
-            brake = cascade(np.zeros((k, 3)), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
-            u[:, 1:] = np.where(hold, first_moves * paper.J_MAX, brake[:, 1:])
+        u[:, 1:] = candidate_jerk(rollouts, step, vel, acc)
         halfway = dynamics.integrate_jerk(pos, vel, acc, u, dt / 2)[0]
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
         for q in (halfway, pos):

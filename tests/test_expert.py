@@ -94,16 +94,13 @@ def test_brake_rollouts_end_near_the_manoeuvre():
     """From lateral rest, every "brake" candidate ends its 4 s rollout within 7 m of its start
     laterally and slower than 1 m/s (peak 2.9 m/s), where holding full jerk for 4 s travels
     21 m: what lets it look further ahead than a held level without leaving the corridor."""
-    from mavca import baseline, dynamics
-    from mavca.expert import _BRAKE_FIRST, EXPERT_BRAKE_HORIZON, EXPERT_K_A, EXPERT_K_V
+    from mavca import dynamics
+    from mavca.expert import _BRAKE_FIRST, EXPERT_BRAKE_HORIZON, candidate_jerk
 
     k = len(_BRAKE_FIRST)
     pos, vel, acc = np.zeros((k, 3)), np.tile([2.0, 0.0, 0.0], (k, 1)), np.zeros((k, 3))
     for step in range(EXPERT_BRAKE_HORIZON):
-        brake = baseline.cascade(np.zeros((k, 3)), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
-        hold = (step < _BRAKE_FIRST[:, 2])[:, None]
-        u = np.where(hold, _BRAKE_FIRST[:, :2] * paper.J_MAX, brake[:, 1:])
-        u = np.column_stack([np.zeros(k), u])
+        u = np.column_stack([np.zeros(k), candidate_jerk("brake", step, vel, acc)])
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, paper.DT)
     assert np.abs(pos[:, 1:]).max() < 7.0 and np.abs(vel[:, 1:]).max() < 1.0
     held = dynamics.integrate_jerk(
