@@ -43,7 +43,9 @@ def main() -> None:
     ws = profiles.load_profile("cpu").warm_start
     parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
     parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
-    parser.add_argument("--reach", type=float, default=None, help="plan only this far ahead")
+    parser.add_argument(
+        "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
+    )
     args = parser.parse_args()
     t, rollouts = args.temperature, args.rollouts
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]

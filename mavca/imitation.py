@@ -318,7 +318,7 @@ def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
 
 def collect_kwargs(prof: Profile) -> dict:
     """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
-    depth grid, speeds, the expert's temperature and rollouts); the demonstrations add their
+    depth grid, speeds, the expert's temperature, rollouts and reach); the demonstrations add their
     perturbation."""
     ws, pre = prof.warm_start, prof.pretrain
     return dict(
@@ -328,6 +328,7 @@ def collect_kwargs(prof: Profile) -> dict:
         speeds=tuple(ws.speeds),
         expert_temperature=ws.expert_temperature,
         expert_rollouts=ws.expert_rollouts,
+        expert_reach=ws.expert_reach,
     )
 
 

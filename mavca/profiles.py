@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import EXPERT_ROLLOUTS
+from mavca.expert import EXPERT_REPLAN, EXPERT_ROLLOUTS
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
@@ -289,6 +289,8 @@ class WarmStartArgs(_Section):
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
     expert_rollouts: str
     """the expert's candidate family: "switch" (2.4 s) or "brake" (4 s; mavca.expert)"""
+    expert_reach: float | None
+    """metres ahead the expert plans on (mavca.expert.window; null: the whole corridor)"""
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
@@ -301,6 +303,11 @@ class WarmStartArgs(_Section):
             raise ValueError(
                 f"warm_start.expert_rollouts must be one of {EXPERT_ROLLOUTS}, "
                 f"got {self.expert_rollouts!r}"
+            )
+        if self.expert_reach is not None and not self.expert_reach >= 2 * EXPERT_REPLAN:
+            raise ValueError(
+                f"warm_start.expert_reach must be null (the whole corridor) or >= "
+                f"{2 * EXPERT_REPLAN} m, got {self.expert_reach}"
             )
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")

@@ -31,6 +31,7 @@ WARM = {
     "workers": 1,
     "expert_temperature": 6.0,
     "expert_rollouts": "switch",
+    "expert_reach": None,
 }
 
 

@@ -93,6 +93,20 @@ def test_bad_expert_rollouts_name_the_valid_ones():
         P.with_changes("cpu", warm_start={"expert_rollouts": "coast"})
 
 
+@pytest.mark.parametrize("reach", [2.0, -1.0, "far"])
+def test_bad_expert_reach_names_the_valid_ones(reach):
+    with pytest.raises(ValueError, match=r"expert_reach must be"):
+        P.with_changes("cpu", warm_start={"expert_reach": reach})
+
+
+def test_expert_reach_reaches_the_expert():
+    from mavca.imitation import collect_kwargs
+
+    assert collect_kwargs(P.load_profile("cpu"))["expert_reach"] is None
+    prof = P.with_changes("cpu", warm_start={"expert_reach": 20})
+    assert collect_kwargs(prof)["expert_reach"] == 20.0
+
+
 def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
     p = P.with_changes("cpu", sac={"batch_size": 32, "gamma": 1}, total_steps=10)
     assert p.sac.batch_size == 32 and p.sac.gamma == 1.0 and isinstance(p.sac.gamma, float)

@@ -157,3 +157,4 @@ warm_start:
   workers: 2
   expert_temperature: 6.0
   expert_rollouts: switch
+  expert_reach: null
