@@ -7,7 +7,12 @@ perturbed expert steps, v_d ~ U(2, 3.5)) and DAgger (5 rounds of 15 k steps, bet
 each fit, one noisy trial on each of the 10 held-out training-like corridors at 2 m/s. What
 this gives is the ceiling of the cpu route with a perfect encoder.
 
-    python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5]
+`--frames K` gives the actor the last K grids (the oldest repeated at an episode's start): does
+memory of what has left the view help? `--temperature` / `--reach` pick the expert (default: the
+cpu profile's). `--worlds N` flies the last round's actor on held_out_check.py's N further
+held-out corridors at each evaluation speed, one noisy trial each.
+
+    python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
 """
 
 from __future__ import annotations
@@ -19,17 +24,29 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import torch as th
 
+from mavca import paper
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.pretrain import depth_targets
-from mavca.vecenv import held_out_worlds
+from mavca.profiles import load_profile
+from mavca.worlds import make_world
 
 IMAGE_SIZE, DEPTH_MAX, NOISE_RHO = (36, 64), 20.0, 0.8
+FURTHER_SEED = 10**6 + 10  # held_out_check.py's corridors
 
 
-def features(obs: dict, grid: tuple[int, int]) -> np.ndarray:
-    g = depth_targets(obs["depth"][None], grid, DEPTH_MAX)[0].ravel()
-    return np.concatenate([g, obs["state"]]).astype(np.float32)
+class Features:
+    """concat(the last `frames` true grids, newest first; state) of one episode."""
+
+    def __init__(self, grid: tuple[int, int], frames: int) -> None:
+        self.grid, self.frames = grid, frames
+        self.past: list[np.ndarray] = []
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        g = depth_targets(obs["depth"][None], self.grid, DEPTH_MAX)[0].ravel()
+        self.past = ([g] + self.past)[: self.frames]
+        stack = self.past + [self.past[-1]] * (self.frames - len(self.past))
+        return np.concatenate([*stack, obs["state"]]).astype(np.float32)
 
 
 def mlp(n_in: int) -> th.nn.Module:
@@ -43,12 +60,12 @@ def mlp(n_in: int) -> th.nn.Module:
 def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     """(features, expert labels, episodes, successes) of n steps; the expert flies (AR(1)
     perturbed, std ~ U(0, 0.6)) when no actor is given, else with probability beta."""
-    seed, n, grid, actor_state, beta = args
+    seed, n, grid, frames, expert_args, actor_state, beta = args
     th.set_num_threads(1)
-    rng, expert = np.random.default_rng(seed), Expert()
+    rng, expert = np.random.default_rng(seed), Expert(*expert_args)
     actor = None
     if actor_state is not None:
-        actor = mlp(grid[0] * grid[1] + 12)
+        actor = mlp(frames * grid[0] * grid[1] + 12)
         actor.load_state_dict(actor_state)
         actor.eval()
     xs, ys, episodes, successes = [], [], 0, 0
@@ -56,10 +73,11 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
         env = TeleopEnv(v_d=float(rng.uniform(2.0, 3.5)), image_size=IMAGE_SIZE, with_depth=True)
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         expert.reset(info["world"])
+        features = Features(grid, frames)
         by_expert = actor is None or rng.random() < beta
         std, noise, done = rng.uniform(0.0, 0.6), np.zeros(3), False
         while not done and len(ys) < n:
-            f, label = features(obs, grid), expert.act(obs, info)
+            f, label = features(obs), expert.act(obs, info)
             if by_expert:
                 noise = NOISE_RHO * noise + np.sqrt(1 - NOISE_RHO**2) * rng.normal(0, std, 3)
                 action = np.clip(label + noise, -1, 1)
@@ -76,11 +94,11 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     return np.array(xs), np.array(ys, dtype=np.float32), episodes, successes
 
 
-def collect_parallel(n: int, seed: int, grid: tuple, actor_state=None, beta: float = 1.0):  # noqa: ANN001, ANN201
+def collect_parallel(n: int, seed: int, common: tuple, actor_state=None, beta: float = 1.0):  # noqa: ANN001, ANN201
+    """`common`: (grid, frames, expert's arguments)."""
+    jobs = [(seed * 10 + i, n // 2, *common, actor_state, beta) for i in range(2)]
     with ProcessPoolExecutor(2) as pool:
-        parts = list(
-            pool.map(collect, [(seed * 10 + i, n // 2, grid, actor_state, beta) for i in range(2)])
-        )
+        parts = list(pool.map(collect, jobs))
     x, y = (np.concatenate([p[k] for p in parts]) for k in (0, 1))
     return x, y, sum(p[2] for p in parts), sum(p[3] for p in parts)
 
@@ -102,27 +120,37 @@ def fit(x: np.ndarray, y: np.ndarray, seed: int, epochs: int = 15) -> th.nn.Modu
 
 
 def held_out_trial(args: tuple) -> tuple[bool, float]:
-    state, k, grid = args
+    """One noisy trial (trial seed k) on held-out corridor `first_seed + k` at v_d."""
+    state, k, grid, frames, first_seed, v_d = args
     th.set_num_threads(1)
-    actor = mlp(grid[0] * grid[1] + 12)
+    actor = mlp(frames * grid[0] * grid[1] + 12)
     actor.load_state_dict(state)
-    world = held_out_worlds(1, 10**6 + k)[0]  # the k-th of training's 10 held-out corridors
-    env = TeleopEnv(world=world, image_size=IMAGE_SIZE, with_depth=True)
+    world = make_world("train", rng=np.random.default_rng(first_seed + k))
+    env = TeleopEnv(world=world, v_d=v_d, image_size=IMAGE_SIZE, with_depth=True)
     obs, info = env.reset(seed=k)
-    done = terminated = False
+    features, done, terminated = Features(grid, frames), False, False
     while not done:
         with th.no_grad():
-            action = actor(th.as_tensor(features(obs, grid)[None]))[0].numpy()
+            action = actor(th.as_tensor(features(obs)[None]))[0].numpy()
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
     env.close()
     return not terminated, float(info["position"][0])
 
 
-def held_out(actor: th.nn.Module, grid: tuple) -> tuple[int, list[int]]:
+def held_out(
+    actor: th.nn.Module,
+    grid: tuple,
+    frames: int,
+    n: int = 10,
+    first_seed: int = 10**6,
+    v_d: float = 2.0,
+) -> tuple[int, list[int]]:
+    """Successes and x reached on n held-out corridors (default: training's 10, at 2 m/s)."""
     state = actor.state_dict()
+    jobs = [(state, k, grid, frames, first_seed, v_d) for k in range(n)]
     with ProcessPoolExecutor(2) as pool:
-        runs = list(pool.map(held_out_trial, [(state, k, grid) for k in range(10)]))
+        runs = list(pool.map(held_out_trial, jobs))
     return sum(ok for ok, _ in runs), [round(x) for _, x in runs]
 
 
@@ -130,23 +158,34 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid", type=int, nargs=2, default=[9, 16])
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--frames", type=int, default=1, help="grids the actor sees")
+    ws = load_profile("cpu").warm_start
+    parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
+    parser.add_argument("--reach", type=float, default=ws.expert_reach)
+    parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
     args = parser.parse_args()
-    grid, t0 = tuple(args.grid), time.time()
-    x, y, episodes, wins = collect_parallel(30_000, 0, grid)
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    grid, frames, t0 = tuple(args.grid), args.frames, time.time()
+    common = (grid, frames, (args.temperature, ws.expert_rollouts, args.reach))
+    x, y, episodes, wins = collect_parallel(30_000, 0, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None
     for r in range(args.rounds + 1):
         if actor is not None:
             state = {k: v.clone() for k, v in actor.state_dict().items()}
-            xn, yn, episodes, wins = collect_parallel(15_000, r, grid, state, beta=0.2)
+            xn, yn, episodes, wins = collect_parallel(15_000, r, common, state, beta=0.2)
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
         actor = fit(x, y, seed=r)
-        sr, reached = held_out(actor, grid)
+        sr, reached = held_out(actor, grid, frames)
         print(
             f"round {r}: {len(y)} labels, held-out SR {sr}/10 at 2 m/s, x reached {reached} "
             f"({time.time() - t0:.0f} s)",
             flush=True,
         )
+    for v_d in paper.EVAL_SPEEDS if args.worlds else ():
+        sr, _ = held_out(actor, grid, frames, args.worlds, FURTHER_SEED, v_d)
+        print(f"further held-out at {v_d} m/s: {sr}/{args.worlds}", flush=True)
 
 
 if __name__ == "__main__":
