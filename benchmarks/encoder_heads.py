@@ -5,7 +5,7 @@ The frames are the cpu warm start's demonstrations (`imitation.collect_parallel`
 (the last 10 % of the frames, the last corridors flown, validate) and reported as validation R^2
 of the 9 x 16 grid, with its fit time.
 
-    python benchmarks/encoder_heads.py [--frames 30000] [--epochs 20]
+    python benchmarks/encoder_heads.py [--frames 30000] [--epochs 20] [--only "grid (cpu profile)"]
 """
 
 from __future__ import annotations
@@ -31,13 +31,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=30_000)
     parser.add_argument("--epochs", type=int, default=20)
+    parser.add_argument("--only", choices=sorted(VARIANTS), nargs="+", default=sorted(VARIANTS))
     args = parser.parse_args()
     base = profiles.load_profile("cpu")
     t0 = time.time()
     demos = collect_demonstrations(base, args.frames, base.warm_start.workers, base.seed)
     print(f"{len(demos['image'])} frames in {time.time() - t0:.0f} s", flush=True)
     th.set_num_threads(2)
-    for name, changes in VARIANTS.items():
+    for name in args.only:
+        changes = VARIANTS[name]
         prof = profiles.with_changes(base, pretrain={**changes, "epochs": args.epochs})
         t0 = time.time()
         _, report = fit_depth_encoder(demos["image"], demos["target"], prof)
