@@ -196,9 +196,8 @@ class Expert:
     ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
-        _check_rollouts(rollouts)
-        if reach is not None and not reach >= 2 * EXPERT_REPLAN:
-            raise ValueError(f"reach must be None (the whole world) or >= {2 * EXPERT_REPLAN} m")
+        check_rollouts(rollouts)
+        check_reach(reach)
         self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
         self._plans: dict[tuple[int, int], Plan] = {}
         self.world: World | None = None
@@ -255,9 +254,20 @@ def _x_half_extent(p: Primitive) -> float:
     return float(p.size[0])
 
 
-def _check_rollouts(rollouts: str) -> None:
+def check_rollouts(rollouts: str, name: str = "rollouts") -> None:
+    """ValueError naming the candidate families unless `rollouts` is one of them."""
     if rollouts not in EXPERT_ROLLOUTS:
-        raise ValueError(f"rollouts must be one of {EXPERT_ROLLOUTS}, got {rollouts!r}")
+        raise ValueError(f"{name} must be one of {EXPERT_ROLLOUTS}, got {rollouts!r}")
+
+
+def check_reach(reach: float | None, name: str = "reach") -> None:
+    """ValueError unless `reach` is None (null in a profile: the whole world) or spans at least
+    two replanning stretches."""
+    if reach is not None and not reach >= 2 * EXPERT_REPLAN:
+        raise ValueError(
+            f"{name} must be None (null in a profile: the whole world) or >= "
+            f"{2 * EXPERT_REPLAN} m, got {reach!r}"
+        )
 
 
 def _candidates() -> np.ndarray:
@@ -300,7 +310,7 @@ def expert_action(
     first moves (`rollouts`: "switch" or "brake", see the module docstring), scored by whether
     their rollouts (exact triple integrator) stay clear and by the cost-to-go where they end;
     temperature 0 takes the best one."""
-    _check_rollouts(rollouts)
+    check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)

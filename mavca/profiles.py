@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import EXPERT_REPLAN, EXPERT_ROLLOUTS
+from mavca.expert import check_reach, check_rollouts
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
@@ -299,16 +299,8 @@ class WarmStartArgs(_Section):
             raise ValueError(
                 f"warm_start.expert_temperature must be >= 0, got {self.expert_temperature}"
             )
-        if self.expert_rollouts not in EXPERT_ROLLOUTS:
-            raise ValueError(
-                f"warm_start.expert_rollouts must be one of {EXPERT_ROLLOUTS}, "
-                f"got {self.expert_rollouts!r}"
-            )
-        if self.expert_reach is not None and not self.expert_reach >= 2 * EXPERT_REPLAN:
-            raise ValueError(
-                f"warm_start.expert_reach must be null (the whole corridor) or >= "
-                f"{2 * EXPERT_REPLAN} m, got {self.expert_reach}"
-            )
+        check_rollouts(self.expert_rollouts, "warm_start.expert_rollouts")
+        check_reach(self.expert_reach, "warm_start.expert_reach")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:
