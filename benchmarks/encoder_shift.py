@@ -41,8 +41,8 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
     """(predicted grids, true grids, collided) of one noisy trial flown by `who`."""
     path, k, who = args
     th.set_num_threads(1)
-    model, pre = load_policy(path), load_profile("cpu").pretrain
-    expert = Expert(load_profile("cpu").warm_start.expert_temperature)
+    model, prof = load_policy(path), load_profile("cpu")
+    pre, expert = prof.pretrain, Expert(prof.warm_start.expert_temperature)
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
     env = TeleopEnv(world=world, v_d=2.0, image_size=policy_image_size(model), with_depth=True)
     obs, info = env.reset(seed=k)

@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch as th
+from held_out_check import FIRST_SEED as FURTHER_SEED  # benchmarks/, beside this script
 
 from mavca import paper
 from mavca.envs import TeleopEnv
@@ -32,7 +33,6 @@ from mavca.profiles import load_profile
 from mavca.worlds import make_world
 
 IMAGE_SIZE, DEPTH_MAX, NOISE_RHO = (36, 64), 20.0, 0.8
-FURTHER_SEED = 10**6 + 10  # held_out_check.py's corridors
 
 
 class Features:
