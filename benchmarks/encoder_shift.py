@@ -41,6 +41,7 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
     """(predicted grids, true grids, collided) of one noisy trial flown by `who`."""
     path, k, who = args
     th.set_num_threads(1)
+    th.manual_seed(k)
     model, prof = load_policy(path), load_profile("cpu")
     pre, expert = prof.pretrain, Expert(prof.warm_start.expert_temperature)
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
@@ -61,6 +62,10 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
     with th.no_grad():
         pred = encoder_of(model)(to_nchw(th.as_tensor(np.array(images)), False)).numpy()
     true = depth_targets(np.array(truths), tuple(pre.grid), pre.depth_max)
+    for name, grids in (("predicted", pred), ("true", true)):
+        if not np.isfinite(grids).all():
+            bad = np.flatnonzero(~np.isfinite(grids.reshape(len(grids), -1)).all(1))
+            raise RuntimeError(f"{who}, corridor {k}: non-finite {name} grid at steps {bad}")
     return pred.reshape(len(pred), -1), true.reshape(len(true), -1), bool(terminated)
 
 

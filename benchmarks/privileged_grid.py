@@ -2,10 +2,11 @@
 
 The cpu warm start (`mavca.imitation`) with one change: the actor reads the TRUE proximity
 grid of the frame (`pretrain.depth_targets` of the ground-truth depth, 9 x 16, 1 - d / 20 m)
-instead of the encoder's output. Same MLP (256-128-64 ReLU, tanh), demonstrations (30 k
-perturbed expert steps, v_d ~ U(2, 3.5)) and DAgger (5 rounds of 15 k steps, beta 0.2); after
-each fit, one noisy trial on each of the 10 held-out training-like corridors at 2 m/s. What
-this gives is the ceiling of the cpu route with a perfect encoder.
+instead of the encoder's output. Same MLP (256-128-64 ReLU, tanh), demonstrations (the
+profile's 30 k perturbed expert steps, v_d ~ U(2, 3.5); `--demo-steps`) and DAgger (5 rounds of
+the profile's 15 k steps, `--dagger-steps`, with its beta 0.2); after each fit, one noisy trial
+on each of the 10 held-out training-like corridors at 2 m/s. What this gives is the ceiling of
+the cpu route with a perfect encoder.
 
 `--frames K` gives the actor the last K grids (the oldest repeated at an episode's start): does
 memory of what has left the view help? `--temperature` / `--reach` pick the expert (default: the
@@ -13,6 +14,7 @@ cpu profile's). `--worlds N` flies the last round's actor on held_out_check.py's
 held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
+        [--demo-steps 30000] [--dagger-steps 15000]
 """
 
 from __future__ import annotations
@@ -163,18 +165,22 @@ def main() -> None:
     parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
     parser.add_argument("--reach", type=float, default=ws.expert_reach)
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
+    parser.add_argument("--demo-steps", type=int, default=ws.demo_steps)
+    parser.add_argument("--dagger-steps", type=int, default=ws.dagger_steps)
     args = parser.parse_args()
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     grid, frames, t0 = tuple(args.grid), args.frames, time.time()
     common = (grid, frames, (args.temperature, ws.expert_rollouts, args.reach))
-    x, y, episodes, wins = collect_parallel(30_000, 0, common)
+    x, y, episodes, wins = collect_parallel(args.demo_steps, 0, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None
     for r in range(args.rounds + 1):
         if actor is not None:
             state = {k: v.clone() for k, v in actor.state_dict().items()}
-            xn, yn, episodes, wins = collect_parallel(15_000, r, common, state, beta=0.2)
+            xn, yn, episodes, wins = collect_parallel(
+                args.dagger_steps, r, common, state, beta=ws.beta
+            )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
         actor = fit(x, y, seed=r)
         sr, reached = held_out(actor, grid, frames)
