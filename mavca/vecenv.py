@@ -66,8 +66,18 @@ class EncodeObservations(VecEnvWrapper):
         return self.encode(obs), rewards, dones, infos
 
 
-def encode_batch(encoder: DepthEncoder, images: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """concat(embedding, state) for a batch of HWC uint8 images and their states."""
+def encode_batch(
+    encoder: DepthEncoder, images: np.ndarray, states: np.ndarray, chunk: int = 1024
+) -> np.ndarray:
+    """concat(embedding, state) for a batch of HWC uint8 images and their states, `chunk`
+    images per forward pass: the first conv's activations of 60 k frames in one pass would take
+    4.4 GB (a warm start with 60 k demonstrations was killed for memory that way)."""
+    images = np.asarray(images)
     with th.no_grad():
-        z = encoder.embed(to_nchw(th.as_tensor(images), channels_first=False)).numpy()
+        z = np.concatenate(
+            [
+                encoder.embed(to_nchw(th.as_tensor(images[k : k + chunk]), False)).numpy()
+                for k in range(0, max(len(images), 1), chunk)
+            ]
+        )
     return np.concatenate([z, np.asarray(states, dtype=np.float32).reshape(len(z), -1)], axis=1)

@@ -308,3 +308,17 @@ def test_saved_policy_reloads_with_its_driver(tmp_path):
         model.predict(obs, deterministic=True)[0],
         atol=1e-6,
     )
+
+
+def test_encode_batch_in_chunks_equals_one_pass():
+    from mavca.vecenv import encode_batch
+
+    th.manual_seed(0)
+    encoder = DepthEncoder((36, 64), grid=(4, 8), embed_dim=16).eval()
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (7, 36, 64, 3), dtype=np.uint8)
+    states = rng.normal(size=(7, 12)).astype(np.float32)
+    whole = encode_batch(encoder, images, states)
+    assert whole.shape == (7, 16 + 12)
+    np.testing.assert_allclose(encode_batch(encoder, images, states, chunk=3), whole, atol=1e-6)
+    np.testing.assert_array_equal(whole[:, 16:], states)
