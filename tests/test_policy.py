@@ -21,6 +21,7 @@ from mavca.policy import (
     load_resnet34_weights,
     save_depth_encoder,
 )
+from mavca.vecenv import encode_batch
 
 th.set_num_threads(1)
 
@@ -311,8 +312,6 @@ def test_saved_policy_reloads_with_its_driver(tmp_path):
 
 
 def test_encode_batch_in_chunks_equals_one_pass():
-    from mavca.vecenv import encode_batch
-
     th.manual_seed(0)
     encoder = DepthEncoder((36, 64), grid=(4, 8), embed_dim=16).eval()
     rng = np.random.default_rng(0)
