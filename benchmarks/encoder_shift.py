@@ -63,8 +63,8 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
         pred = encoder_of(model)(to_nchw(th.as_tensor(np.array(images)), False)).numpy()
     true = depth_targets(np.array(truths), tuple(pre.grid), pre.depth_max)
     for name, grids in (("predicted", pred), ("true", true)):
-        if not np.isfinite(grids).all():
-            bad = np.flatnonzero(~np.isfinite(grids.reshape(len(grids), -1)).all(1))
+        bad = np.flatnonzero(~np.isfinite(grids.reshape(len(grids), -1)).all(1))
+        if bad.size:
             raise RuntimeError(f"{who}, corridor {k}: non-finite {name} grid at steps {bad}")
     return pred.reshape(len(pred), -1), true.reshape(len(true), -1), bool(terminated)
 
