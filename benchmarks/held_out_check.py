@@ -7,6 +7,9 @@ further corridors (seeds from 10^6 + 10, still never used for training, never TL
 each speed, one noisy trial each (trial seed k), on two worker processes.
 
     python benchmarks/held_out_check.py POLICY.zip [POLICY.zip ...] [--worlds 30]
+
+A policy given as A.zip+B.zip+C.zip is flown as an ensemble: the mean of their deterministic
+actions, each policy seeing the same RGB frame and state through its own encoder.
 """
 
 from __future__ import annotations
@@ -26,6 +29,18 @@ FIRST_SEED = 10**6 + 10  # past the 10 corridors of training's own held-out eval
 _MODELS: dict = {}
 
 
+class Ensemble:
+    """The mean deterministic action of several policies (each with its own encoder)."""
+
+    def __init__(self, models: list) -> None:
+        self.models = models
+        self.observation_space = models[0].observation_space
+
+    def predict(self, obs, deterministic: bool = True):  # noqa: ANN001
+        actions = [m.predict(obs, deterministic=deterministic)[0] for m in self.models]
+        return np.mean(actions, axis=0), None
+
+
 def trial(args: tuple[str, int, float]) -> tuple[bool, float]:
     """(success, x reached) of one noisy trial of a policy on held-out corridor k."""
     import torch as th
@@ -33,7 +48,9 @@ def trial(args: tuple[str, int, float]) -> tuple[bool, float]:
     th.set_num_threads(1)
     path, k, v_d = args
     if path not in _MODELS:
-        _MODELS[path] = load_policy(path)
+        paths = path.split("+")
+        models = [load_policy(p) for p in paths]
+        _MODELS[path] = models[0] if len(models) == 1 else Ensemble(models)
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
     run = fly(world, "sac", _MODELS[path], v_d, seed=k)
     return bool(run["success"]), float(run["x"])

@@ -34,7 +34,13 @@ from mavca.pretrain import depth_targets
 from mavca.profiles import load_profile
 from mavca.worlds import make_world
 
-IMAGE_SIZE, DEPTH_MAX, NOISE_RHO = (36, 64), 20.0, 0.8
+CPU = load_profile("cpu")  # image size, depth range and demonstration noise of the cpu route
+IMAGE_SIZE, DEPTH_MAX = tuple(CPU.env.image_size), CPU.pretrain.depth_max
+SPEEDS, NOISE_STD, NOISE_RHO = (
+    CPU.warm_start.speeds,
+    CPU.warm_start.noise_std,
+    CPU.warm_start.noise_rho,
+)
 
 
 class Features:
@@ -61,7 +67,7 @@ def mlp(n_in: int) -> th.nn.Module:
 
 def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     """(features, expert labels, episodes, successes) of n steps; the expert flies (AR(1)
-    perturbed, std ~ U(0, 0.6)) when no actor is given, else with probability beta."""
+    perturbed like the profile's demonstrations) when no actor is given, else with p = beta."""
     seed, n, grid, frames, expert_args, actor_state, beta = args
     th.set_num_threads(1)
     rng, expert = np.random.default_rng(seed), Expert(*expert_args)
@@ -72,12 +78,12 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
         actor.eval()
     xs, ys, episodes, successes = [], [], 0, 0
     while len(ys) < n:
-        env = TeleopEnv(v_d=float(rng.uniform(2.0, 3.5)), image_size=IMAGE_SIZE, with_depth=True)
+        env = TeleopEnv(v_d=float(rng.uniform(*SPEEDS)), image_size=IMAGE_SIZE, with_depth=True)
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         expert.reset(info["world"])
         features = Features(grid, frames)
         by_expert = actor is None or rng.random() < beta
-        std, noise, done = rng.uniform(0.0, 0.6), np.zeros(3), False
+        std, noise, done = rng.uniform(*NOISE_STD), np.zeros(3), False
         while not done and len(ys) < n:
             f, label = features(obs), expert.act(obs, info)
             if by_expert:
@@ -161,7 +167,7 @@ def main() -> None:
     parser.add_argument("--grid", type=int, nargs=2, default=[9, 16])
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--frames", type=int, default=1, help="grids the actor sees")
-    ws = load_profile("cpu").warm_start
+    ws = CPU.warm_start
     parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
     parser.add_argument("--reach", type=float, default=ws.expert_reach)
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
