@@ -6,6 +6,10 @@ The frames are the cpu warm start's demonstrations (`imitation.collect_parallel`
 of the 9 x 16 grid, with its fit time.
 
     python benchmarks/encoder_heads.py [--frames 30000] [--epochs 20] [--only "grid (cpu profile)"]
+        [--image-size 72 128]
+
+`--image-size` renders the demonstrations at another resolution (same FoV; the expert does not
+see the frames, so the same seed flies the same states).
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ VARIANTS = {
     "linear, 64-d embedding (before)": {**LINEAR, "embed_dim": 64},
     "linear, 144-d embedding": {**LINEAR, "embed_dim": 144},
     "grid (cpu profile)": {},
+    # one more stride-2 conv keeps the 9 x 16 feature map for a 72 x 128 frame (--image-size)
+    "grid, strides 2-2-2-1": {"strides": [2, 2, 2, 1]},
 }
 
 
@@ -32,8 +38,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30_000)
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--only", choices=sorted(VARIANTS), nargs="+", default=sorted(VARIANTS))
+    parser.add_argument("--image-size", type=int, nargs=2, default=None, metavar=("H", "W"))
     args = parser.parse_args()
     base = profiles.load_profile("cpu")
+    if args.image_size:
+        base = profiles.with_changes(base, env={"image_size": args.image_size})
     t0 = time.time()
     demos = collect_demonstrations(base, args.frames, base.warm_start.workers, base.seed)
     print(f"{len(demos['image'])} frames in {time.time() - t0:.0f} s", flush=True)

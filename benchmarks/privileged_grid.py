@@ -14,7 +14,10 @@ cpu profile's). `--worlds N` flies the last round's actor on held_out_check.py's
 held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
-        [--demo-steps 30000] [--dagger-steps 15000]
+        [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
+
+`--epochs` / `--widths` change the behaviour-cloning fit (the profile's 15 epochs; the paper's
+256-128-64 heads): is the actor too small, or under-fitted?
 """
 
 from __future__ import annotations
@@ -57,12 +60,20 @@ class Features:
         return np.concatenate([*stack, obs["state"]]).astype(np.float32)
 
 
-def mlp(n_in: int) -> th.nn.Module:
+def mlp(n_in: int, widths: tuple[int, ...] = (256, 128, 64)) -> th.nn.Module:
     layers, n = [], n_in
-    for width in (256, 128, 64):
+    for width in widths:
         layers += [th.nn.Linear(n, width), th.nn.ReLU()]
         n = width
     return th.nn.Sequential(*layers, th.nn.Linear(n, 3), th.nn.Tanh())
+
+
+def actor_from_state(state: dict) -> th.nn.Module:
+    """The MLP whose weights `state` holds (its input and hidden widths read off the weights)."""
+    weights = [w for name, w in state.items() if name.endswith("weight")]
+    actor = mlp(weights[0].shape[1], tuple(w.shape[0] for w in weights[:-1]))
+    actor.load_state_dict(state)
+    return actor.eval()
 
 
 def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -73,9 +84,7 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     rng, expert = np.random.default_rng(seed), Expert(*expert_args)
     actor = None
     if actor_state is not None:
-        actor = mlp(frames * grid[0] * grid[1] + 12)
-        actor.load_state_dict(actor_state)
-        actor.eval()
+        actor = actor_from_state(actor_state)
     xs, ys, episodes, successes = [], [], 0, 0
     while len(ys) < n:
         env = TeleopEnv(v_d=float(rng.uniform(*SPEEDS)), image_size=IMAGE_SIZE, with_depth=True)
@@ -111,10 +120,16 @@ def collect_parallel(n: int, seed: int, common: tuple, actor_state=None, beta: f
     return x, y, sum(p[2] for p in parts), sum(p[3] for p in parts)
 
 
-def fit(x: np.ndarray, y: np.ndarray, seed: int, epochs: int = 15) -> th.nn.Module:
+def fit(
+    x: np.ndarray,
+    y: np.ndarray,
+    seed: int,
+    epochs: int = 15,
+    widths: tuple[int, ...] = (256, 128, 64),
+) -> th.nn.Module:
     """MSE on the expert's labels, Adam 1e-3, batch 256 (as `imitation.fit_actor`)."""
     th.manual_seed(seed)
-    model, xt, yt = mlp(x.shape[1]), th.as_tensor(x), th.as_tensor(y)
+    model, xt, yt = mlp(x.shape[1], widths), th.as_tensor(x), th.as_tensor(y)
     opt = th.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(epochs):
         order = th.randperm(len(xt))
@@ -131,8 +146,7 @@ def held_out_trial(args: tuple) -> tuple[bool, float]:
     """One noisy trial (trial seed k) on held-out corridor `first_seed + k` at v_d."""
     state, k, grid, frames, first_seed, v_d = args
     th.set_num_threads(1)
-    actor = mlp(frames * grid[0] * grid[1] + 12)
-    actor.load_state_dict(state)
+    actor = actor_from_state(state)
     world = make_world("train", rng=np.random.default_rng(first_seed + k))
     env = TeleopEnv(world=world, v_d=v_d, image_size=IMAGE_SIZE, with_depth=True)
     obs, info = env.reset(seed=k)
@@ -173,6 +187,10 @@ def main() -> None:
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
     parser.add_argument("--demo-steps", type=int, default=ws.demo_steps)
     parser.add_argument("--dagger-steps", type=int, default=ws.dagger_steps)
+    parser.add_argument("--epochs", type=int, default=ws.bc_epochs, help="BC epochs per fit")
+    parser.add_argument(
+        "--widths", type=int, nargs="+", default=[256, 128, 64], help="the actor's hidden layers"
+    )
     args = parser.parse_args()
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
@@ -188,7 +206,7 @@ def main() -> None:
                 args.dagger_steps, r, common, state, beta=ws.beta
             )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
-        actor = fit(x, y, seed=r)
+        actor = fit(x, y, seed=r, epochs=args.epochs, widths=tuple(args.widths))
         sr, reached = held_out(actor, grid, frames)
         print(
             f"round {r}: {len(y)} labels, held-out SR {sr}/10 at 2 m/s, x reached {reached} "
