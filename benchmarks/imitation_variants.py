@@ -8,13 +8,14 @@ with `held_out_check.py`; none touches TL/TU/FP/PG or the probes.
                   expert temperature, candidate family or planning reach, on the run's fitted
                   encoder (its frames are not refitted)
     refit         the actor refitted from a fresh initialisation on the run's labelled states,
-                  with another regression loss (mse | l1 | huber)
+                  with another regression loss (mse | l1 | huber) or number of epochs
 
     python benchmarks/imitation_variants.py more-dagger RUN OUT.zip --rounds 5 --beta 0
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 12
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --rollouts brake
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --reach 20
     python benchmarks/imitation_variants.py refit RUN OUT.zip --loss l1
+    python benchmarks/imitation_variants.py refit RUN OUT.zip --loss mse --epochs 50
 
 RUN is a training directory of the cpu profile (`python -m mavca.train --profile cpu --seed 2
 --out runs/cpu/seed_2`), holding encoder.pt, warm_model.zip and transitions.npz.
@@ -130,6 +131,7 @@ def main() -> None:
         "--reach", type=float, default=None, help="expert: plan only this far ahead [m]"
     )
     parser.add_argument("--loss", choices=sorted(LOSSES), default="l1", help="refit: loss")
+    parser.add_argument("--epochs", type=int, default=None, help="refit: BC epochs (profile's)")
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2, help="processes that fly episodes")
     args = parser.parse_args()
@@ -172,7 +174,7 @@ def main() -> None:
             actor,
             feats[0],
             acts[0],
-            ws.bc_epochs,
+            args.epochs or ws.bc_epochs,
             ws.bc_batch_size,
             ws.bc_learning_rate,
             seed=0,

@@ -17,7 +17,9 @@ held-out corridors at each evaluation speed, one noisy trial each.
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
 
 `--epochs` / `--widths` change the behaviour-cloning fit (the profile's 15 epochs; the paper's
-256-128-64 heads): is the actor too small, or under-fitted?
+256-128-64 heads): is the actor too small, or under-fitted? Each round goes on fitting the last
+round's actor, as the route does; `--fresh` refits a new one every round, as this script did
+before (its earlier numbers in the README).
 """
 
 from __future__ import annotations
@@ -126,20 +128,25 @@ def fit(
     seed: int,
     epochs: int = 15,
     widths: tuple[int, ...] = (256, 128, 64),
-) -> th.nn.Module:
-    """MSE on the expert's labels, Adam 1e-3, batch 256 (as `imitation.fit_actor`)."""
+    actor: th.nn.Module | None = None,
+) -> tuple[th.nn.Module, float]:
+    """MSE on the expert's labels, Adam 1e-3, batch 256, as `imitation.fit_actor`: continues
+    `actor` (the route goes on fitting one actor round after round) or starts a fresh one.
+    Returns (actor, mean loss of the last epoch)."""
     th.manual_seed(seed)
-    model, xt, yt = mlp(x.shape[1], widths), th.as_tensor(x), th.as_tensor(y)
+    model = mlp(x.shape[1], widths) if actor is None else actor.train()
+    xt, yt = th.as_tensor(x), th.as_tensor(y)
     opt = th.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(epochs):
-        order = th.randperm(len(xt))
+        order, total = th.randperm(len(xt)), 0.0
         for k in range(0, len(xt), 256):
             idx = order[k : k + 256]
             loss = th.nn.functional.mse_loss(model(xt[idx]), yt[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
-    return model.eval()
+            total += loss.item() * len(idx)
+    return model.eval(), total / len(xt)
 
 
 def held_out_trial(args: tuple) -> tuple[bool, float]:
@@ -191,6 +198,9 @@ def main() -> None:
     parser.add_argument(
         "--widths", type=int, nargs="+", default=[256, 128, 64], help="the actor's hidden layers"
     )
+    parser.add_argument(
+        "--fresh", action="store_true", help="refit a fresh actor every round (before)"
+    )
     args = parser.parse_args()
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
@@ -206,10 +216,12 @@ def main() -> None:
                 args.dagger_steps, r, common, state, beta=ws.beta
             )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
-        actor = fit(x, y, seed=r, epochs=args.epochs, widths=tuple(args.widths))
+        previous = None if args.fresh else actor
+        actor, loss = fit(x, y, r, args.epochs, tuple(args.widths), previous)
         sr, reached = held_out(actor, grid, frames)
         print(
-            f"round {r}: {len(y)} labels, held-out SR {sr}/10 at 2 m/s, x reached {reached} "
+            f"round {r}: {len(y)} labels, BC loss {loss:.4f}, held-out SR {sr}/10 at 2 m/s, "
+            f"x reached {reached} "
             f"({time.time() - t0:.0f} s)",
             flush=True,
         )
