@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -83,11 +84,47 @@ def collect_depth_frames(
     return images, targets
 
 
+def flip_left_right(
+    images: th.Tensor, grids: th.Tensor, generator: th.Generator
+) -> tuple[th.Tensor, th.Tensor]:
+    """Mirror each frame and its depth grid left-right with probability 1/2 (the mirrored
+    corridor is as plausible as the real one; the camera is centred)."""
+    flip = th.rand(len(images), generator=generator) < 0.5
+    images = th.where(flip[:, None, None, None], images.flip(-1), images)
+    grids = th.where(flip[:, None, None], grids.flip(-1), grids)
+    return images, grids
+
+
+def jitter_colour(
+    images: th.Tensor,
+    grids: th.Tensor,
+    generator: th.Generator,
+    brightness: tuple[float, float] = (0.8, 1.2),
+    channel: tuple[float, float] = (0.9, 1.1),
+) -> tuple[th.Tensor, th.Tensor]:
+    """Scale each frame's brightness and each of its colour channels by a random gain (the
+    depth grid does not change)."""
+    n = len(images)
+    gain = brightness[0] + (brightness[1] - brightness[0]) * th.rand(
+        n, 1, 1, 1, generator=generator
+    )
+    tint = channel[0] + (channel[1] - channel[0]) * th.rand(n, 3, 1, 1, generator=generator)
+    return (images * gain * tint).clamp(0.0, 1.0), grids
+
+
 def fit_depth_encoder(
-    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
+    images: np.ndarray,
+    targets: np.ndarray,
+    profile: Profile,
+    progress: bool = False,
+    augment: Callable[[th.Tensor, th.Tensor, th.Generator], tuple[th.Tensor, th.Tensor]]
+    | None = None,
 ) -> tuple[DepthEncoder, dict]:
     """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
-    (the last corridors flown, never trained on) validate it. Returns (encoder, report)."""
+    (the last corridors flown, never trained on) validate it. Returns (encoder, report).
+
+    `augment(images, grids, generator)`, if given, transforms each training minibatch (NCHW
+    floats in [0, 1] and their target grids) before the step; validation frames are not."""
     pre = profile.pretrain
     th.manual_seed(pre.seed)
     n_val = max(1, int(round(pre.val_fraction * len(images))))
@@ -114,7 +151,10 @@ def fit_depth_encoder(
         losses = []
         for k in range(0, len(order), pre.batch_size):
             idx = order[k : k + pre.batch_size]
-            loss = th.nn.functional.mse_loss(encoder(to_nchw(x_tr[idx], False)), y_tr[idx])
+            xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
+            if augment is not None:
+                xb, yb = augment(xb, yb, generator)
+            loss = th.nn.functional.mse_loss(encoder(xb), yb)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

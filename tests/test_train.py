@@ -148,6 +148,54 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
+def _column_frames(n: int, width: int = 8) -> tuple[th.Tensor, th.Tensor]:
+    """Frames (NCHW) each with one bright column, and 1 x width grids that are 1 under it."""
+    cols = th.arange(n) % width
+    images = th.zeros(n, 3, 4, width)
+    images[th.arange(n), :, :, cols] = 0.5
+    grids = th.zeros(n, 1, width)
+    grids[th.arange(n), 0, cols] = 1.0
+    return images, grids
+
+
+def test_flip_left_right_mirrors_frame_and_grid_together():
+    images, grids = _column_frames(64)
+    out_x, out_y = pretrain.flip_left_right(images, grids, th.Generator().manual_seed(0))
+    column_of_image = out_x[:, 0, 0].argmax(-1)
+    column_of_grid = out_y[:, 0].argmax(-1)
+    assert th.equal(column_of_image, column_of_grid)  # the grid follows its frame
+    flipped = (column_of_grid != grids[:, 0].argmax(-1)).sum().item()
+    assert 16 < flipped < 48  # about half (none of the 8 columns is its own mirror)
+
+
+def test_jitter_colour_scales_channels_and_keeps_the_grid():
+    images, grids = _column_frames(32)
+    out_x, out_y = pretrain.jitter_colour(images, grids, th.Generator().manual_seed(0))
+    assert th.equal(out_y, grids)
+    assert out_x.min() >= 0.0 and out_x.max() <= 1.0
+    gains = out_x.amax(dim=(2, 3)) / 0.5  # per frame and channel
+    assert ((gains >= 0.8 * 0.9 - 1e-6) & (gains <= 1.2 * 1.1 + 1e-6)).all()
+    assert gains.std() > 0.01  # not the identity
+
+
+def test_fit_depth_encoder_augments_training_batches_only():
+    p = fake(
+        "smoke",
+        pretrain={"epochs": 2, "batch_size": 16, "grid": [1, 8], "embed_dim": 8, "head": "grid"},
+    )
+    images = np.random.default_rng(0).integers(0, 255, (50, 36, 64, 3), dtype=np.uint8)
+    targets = np.random.default_rng(1).random((50, 1, 8), dtype=np.float32)
+    seen = []
+
+    def count(x, y, g):
+        seen.append(len(x))
+        return x, y
+
+    _, report = pretrain.fit_depth_encoder(images, targets, p, augment=count)
+    n_train = 50 - report["n_val"]
+    assert sum(seen) == 2 * n_train  # every training frame, each epoch; never a validation one
+
+
 @pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
 def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     p = fake(
