@@ -8,8 +8,8 @@ of the 9 x 16 grid, with its fit time.
     python benchmarks/encoder_heads.py [--frames 30000] [--epochs 20] [--only "grid (cpu profile)"]
         [--image-size 72 128]
 
-The "+ flip" variants augment the training minibatches (`pretrain.flip_left_right`,
-`pretrain.jitter_colour`): more frames raised R^2, and these make more of the same frames.
+The "+ flip" variants augment the training minibatches (`pretrain.augment`: "flip", "jitter"):
+more frames raised R^2, and these make more of the same frames.
 `--image-size` renders the demonstrations at another resolution (same FoV; the expert does not
 see the frames, so the same seed flies the same states).
 """
@@ -23,7 +23,7 @@ import torch as th
 
 from mavca import profiles
 from mavca.imitation import collect_demonstrations
-from mavca.pretrain import fit_depth_encoder, flip_left_right, jitter_colour
+from mavca.pretrain import fit_depth_encoder
 
 LINEAR = {"head": "linear", "channels": [32, 64, 64], "kernels": [5, 3, 3], "strides": [2, 2, 2]}
 VARIANTS = {
@@ -32,16 +32,9 @@ VARIANTS = {
     "grid (cpu profile)": {},
     # one more stride-2 conv keeps the 9 x 16 feature map for a 72 x 128 frame (--image-size)
     "grid, strides 2-2-2-1": {"strides": [2, 2, 2, 1]},
-    "grid + flip": {},
-    "grid + flip + colour jitter": {},
+    "grid + flip": {"augment": ["flip"]},
+    "grid + flip + colour jitter": {"augment": ["flip", "jitter"]},
 }
-
-
-def _flip_and_jitter(x: th.Tensor, y: th.Tensor, g: th.Generator) -> tuple[th.Tensor, th.Tensor]:
-    return jitter_colour(*flip_left_right(x, y, g), g)
-
-
-AUGMENT = {"grid + flip": flip_left_right, "grid + flip + colour jitter": _flip_and_jitter}
 
 
 def main() -> None:
@@ -62,8 +55,7 @@ def main() -> None:
         changes = VARIANTS[name]
         prof = profiles.with_changes(base, pretrain={**changes, "epochs": args.epochs})
         t0 = time.time()
-        augment = AUGMENT.get(name)
-        _, report = fit_depth_encoder(demos["image"], demos["target"], prof, augment=augment)
+        _, report = fit_depth_encoder(demos["image"], demos["target"], prof)
         curve = [
             round(1 - h["val_mse"] / report["val_mse"] * (1 - report["val_r2"]), 3)
             for h in report["history"]

@@ -14,6 +14,7 @@ with `held_out_check.py`; none touches TL/TU/FP/PG or the probes.
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 12
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --rollouts brake
     python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --reach 20
+    python benchmarks/imitation_variants.py expert RUN OUT.zip --temperature 6 --epochs 50
     python benchmarks/imitation_variants.py refit RUN OUT.zip --loss l1
     python benchmarks/imitation_variants.py refit RUN OUT.zip --loss mse --epochs 50
 
@@ -44,7 +45,7 @@ from mavca.imitation import (
     narrow_policy,
 )
 from mavca.policy import load_depth_encoder
-from mavca.profiles import load_profile
+from mavca.profiles import load_profile, with_changes
 from mavca.train import export_pixel_policy
 from mavca.vecenv import encode_batch
 
@@ -131,12 +132,16 @@ def main() -> None:
         "--reach", type=float, default=None, help="expert: plan only this far ahead [m]"
     )
     parser.add_argument("--loss", choices=sorted(LOSSES), default="l1", help="refit: loss")
-    parser.add_argument("--epochs", type=int, default=None, help="refit: BC epochs (profile's)")
+    parser.add_argument(
+        "--epochs", type=int, default=None, help="refit, expert: BC epochs per fit (profile's)"
+    )
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2, help="processes that fly episodes")
     args = parser.parse_args()
     th.set_num_threads(1)
     prof = load_profile("cpu")
+    if args.epochs and args.variant == "expert":
+        prof = with_changes(prof, warm_start={"bc_epochs": args.epochs})
     ws = prof.warm_start
     with np.load(args.run / "transitions.npz") as z:
         feats, acts = [z["obs"]], [z["label"]]

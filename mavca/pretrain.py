@@ -112,20 +112,35 @@ def jitter_colour(
     return (images * gain * tint).clamp(0.0, 1.0), grids
 
 
+Augmentation = Callable[[th.Tensor, th.Tensor, th.Generator], tuple[th.Tensor, th.Tensor]]
+AUGMENTATIONS: dict[str, Augmentation] = {"flip": flip_left_right, "jitter": jitter_colour}
+
+
+def augmentation(names: tuple[str, ...]) -> Augmentation | None:
+    """The profile's `pretrain.augment` as one function (None for none), applied in order."""
+    steps = [AUGMENTATIONS[name] for name in names]
+    if not steps:
+        return None
+
+    def augment(images: th.Tensor, grids: th.Tensor, generator: th.Generator):  # noqa: ANN202
+        for step in steps:
+            images, grids = step(images, grids, generator)
+        return images, grids
+
+    return augment
+
+
 def fit_depth_encoder(
-    images: np.ndarray,
-    targets: np.ndarray,
-    profile: Profile,
-    progress: bool = False,
-    augment: Callable[[th.Tensor, th.Tensor, th.Generator], tuple[th.Tensor, th.Tensor]]
-    | None = None,
+    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
 ) -> tuple[DepthEncoder, dict]:
     """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report).
 
-    `augment(images, grids, generator)`, if given, transforms each training minibatch (NCHW
-    floats in [0, 1] and their target grids) before the step; validation frames are not."""
+    The profile's `pretrain.augment` transforms each training minibatch (NCHW floats in [0, 1]
+    and their target grids) before the step: more frames raised validation R^2, and these make
+    more of the same frames. Validation frames are never augmented."""
     pre = profile.pretrain
+    augment = augmentation(pre.augment)
     th.manual_seed(pre.seed)
     n_val = max(1, int(round(pre.val_fraction * len(images))))
     x, y = th.as_tensor(images), th.as_tensor(targets)

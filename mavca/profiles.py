@@ -29,6 +29,8 @@ import yaml
 from mavca.expert import check_reach, check_rollouts
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
+ENCODER_AUGMENTATIONS = ("flip", "jitter")  # mavca.pretrain.AUGMENTATIONS implements them
+
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 PROFILE_NAMES = ("smoke", "cpu", "paper")
 DEVICES = ("cpu", "cuda", "auto")  # torch device of the SAC networks ("auto": cuda if present)
@@ -231,6 +233,9 @@ class PretrainArgs(_Section):
     """minibatch size of the fit"""
     learning_rate: float
     """Adam learning rate of the fit"""
+    augment: tuple[str, ...]
+    """minibatch augmentations of the fit, applied in this order: "flip" (mirror frame and
+    grid left-right), "jitter" (brightness and colour gains); [] for none"""
     val_fraction: float
     """share of frames (the last ones flown) held out to validate"""
     seed: int
@@ -240,6 +245,8 @@ class PretrainArgs(_Section):
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):
             _positive(getattr(self, key), f"pretrain.{key}")
         _choice(self.head, DEPTH_HEADS, "pretrain.head")
+        for name in self.augment:
+            _choice(name, ENCODER_AUGMENTATIONS, "pretrain.augment")
         if self.head == "grid" and self.embed_dim != self.grid[0] * self.grid[1]:
             raise ValueError(
                 f"pretrain.embed_dim must be rows * cols = {self.grid[0] * self.grid[1]} "

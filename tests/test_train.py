@@ -178,7 +178,7 @@ def test_jitter_colour_scales_channels_and_keeps_the_grid():
     assert gains.std() > 0.01  # not the identity
 
 
-def test_fit_depth_encoder_augments_training_batches_only():
+def test_fit_depth_encoder_augments_training_batches_only(monkeypatch):
     p = fake(
         "smoke",
         pretrain={"epochs": 2, "batch_size": 16, "grid": [1, 8], "embed_dim": 8, "head": "grid"},
@@ -191,9 +191,21 @@ def test_fit_depth_encoder_augments_training_batches_only():
         seen.append(len(x))
         return x, y
 
-    _, report = pretrain.fit_depth_encoder(images, targets, p, augment=count)
+    monkeypatch.setitem(pretrain.AUGMENTATIONS, "flip", count)
+    _, report = pretrain.fit_depth_encoder(
+        images, targets, P.with_changes(p, pretrain={"augment": ["flip"]})
+    )
     n_train = 50 - report["n_val"]
     assert sum(seen) == 2 * n_train  # every training frame, each epoch; never a validation one
+    seen.clear()
+    pretrain.fit_depth_encoder(images, targets, p)  # the profile's default: none
+    assert not seen
+
+
+def test_augmentations_named_by_profiles_exist():
+    assert set(pretrain.AUGMENTATIONS) == set(P.ENCODER_AUGMENTATIONS)
+    with pytest.raises(ValueError, match="pretrain.augment.*valid: flip, jitter"):
+        P.with_changes("cpu", pretrain={"augment": ["rotate"]})
 
 
 @pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])

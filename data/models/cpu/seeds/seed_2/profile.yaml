@@ -73,6 +73,7 @@ pretrain:
   epochs: 20
   batch_size: 128
   learning_rate: 0.001
+  augment: []
   val_fraction: 0.1
   seed: 0
 pipeline:
