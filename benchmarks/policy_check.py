@@ -1,6 +1,7 @@
 """What a user checks first: does the policy fly the operator's line, and does it see?
 
-- `empty` corridor at 2 m/s, 10 noisy trials (seeds 0-9): mean ||e_p|| after the first 20 s.
+- `empty` corridor at 2 m/s, 10 noisy trials (seeds 0-9): mean ||e_p|| after the first 20 s,
+  and its parts: mean |e_y| (to the side) and mean e_z (above the line when positive).
 - The probe corridors (`mavca.worlds.probes`, not from the generator): SR of the policy and
   of APF-CATF over noisy trials, at each requested speed.
 
@@ -31,9 +32,15 @@ def fly(world, method: str, model, v_d: float, seed: int) -> dict:  # noqa: ANN0
     env = TeleopEnv(v_d=v_d, image_size=size, with_depth=method == "apf", world=world)
     fields, traj = fly_trial(env, model if method == "sac" else APFCATF(), seed)
     env.close()
-    e_p = np.linalg.norm(traj["p"] - traj["p_r"], axis=1)[1:]  # after each step
+    error = (traj["p"] - traj["p_r"])[1:]  # after each step
     ok = not (fields["collision"] or fields["deviation_exceeded"])
-    return {"success": ok, "e_p": e_p.tolist(), "x": fields["x_final"]}
+    return {
+        "success": ok,
+        "e_p": np.linalg.norm(error, axis=1).tolist(),
+        "e_y": error[:, 1].tolist(),
+        "e_z": error[:, 2].tolist(),
+        "x": fields["x_final"],
+    }
 
 
 def main() -> None:
@@ -53,13 +60,18 @@ def main() -> None:
         settle = int(SETTLE_S * paper.F_S)
         runs = [fly(make_world("empty"), "sac", model, 2.0, s) for s in range(args.trials)]
         after = [np.mean(r["e_p"][settle:]) for r in runs]
+        side = float(np.mean([np.mean(np.abs(r["e_y"][settle:])) for r in runs]))
+        up = float(np.mean([np.mean(r["e_z"][settle:]) for r in runs]))
         out["empty_2.0"] = {
             "mean_e_p_after_20s": float(np.mean(after)),
+            "mean_abs_e_y_after_20s": side,
+            "mean_e_z_after_20s": up,
             "sr": float(np.mean([r["success"] for r in runs])),
         }
         print(
             f"empty 2.0 m/s: mean |e_p| after 20 s = {np.mean(after):.2f} m "
-            f"(per trial {np.round(after, 2).tolist()}), {time.time() - t0:.0f} s"
+            f"(per trial {np.round(after, 2).tolist()}; mean |e_y| {side:.2f} m, "
+            f"mean e_z {up:+.2f} m), {time.time() - t0:.0f} s"
         )
     for name in args.probes:
         world = probe_world(name)
