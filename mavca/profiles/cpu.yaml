@@ -62,7 +62,7 @@ pretrain:
   epochs: 20
   batch_size: 128
   learning_rate: 1.0e-3
-  augment: []                  # none: "flip", "jitter" (mavca.pretrain)
+  augment: []                  # minibatch augmentation: none, or any of "flip", "jitter"
   val_fraction: 0.1
   seed: 0
 

@@ -59,7 +59,7 @@ pretrain:
   epochs: 1
   batch_size: 64
   learning_rate: 1.0e-3
-  augment: []                  # none: "flip", "jitter" (mavca.pretrain)
+  augment: []                  # minibatch augmentation: none, or any of "flip", "jitter"
   val_fraction: 0.2
   seed: 0
 
