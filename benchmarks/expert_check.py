@@ -5,7 +5,11 @@ for training); one trial each (seed k), at each evaluation speed. Also how high 
 operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake] [--reach R]
-    (defaults: the cpu profile's; no reach: the plan covers the whole corridor)
+    (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
+
+`--empty` flies the `empty` corridor instead (10 noisy trials at 2 m/s) and reports the height
+after the first 20 s, as policy_check.py does for the policy: does the expert itself fly high
+where nothing is in the way?
 """
 
 from __future__ import annotations
@@ -23,9 +27,16 @@ N_WORLDS, FIRST_SEED = 10, 10**6
 
 
 def fly(
-    world: World, v_d: float, seed: int, temperature: float, rollouts: str, reach: float | None
+    world: World,
+    v_d: float,
+    seed: int,
+    temperature: float,
+    rollouts: str,
+    reach: float | None,
+    settle: int = 0,
 ) -> tuple[bool, float]:
-    """One noisy trial of the expert: (success, mean height above the operator's line [m])."""
+    """One noisy trial of the expert: (success, mean height above the operator's line [m]
+    after the first `settle` steps)."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
     expert, done, height = Expert(temperature, rollouts, reach), False, []
@@ -35,7 +46,7 @@ def fly(
         height.append(info["position"][2] - info["reference"][2])
         done = terminated or truncated
     env.close()
-    return not (info["collision"] or info["deviation_exceeded"]), float(np.mean(height))
+    return not (info["collision"] or info["deviation_exceeded"]), float(np.mean(height[settle:]))
 
 
 def main() -> None:
@@ -46,8 +57,19 @@ def main() -> None:
     parser.add_argument(
         "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
     )
+    parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
     args = parser.parse_args()
     t, rollouts = args.temperature, args.rollouts
+    if args.empty:
+        settle = int(20.0 * paper.F_S)
+        runs = [
+            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle) for k in range(10)
+        ]
+        print(
+            f"expert in the empty corridor at 2.0 m/s: {sum(ok for ok, _ in runs)} / 10, "
+            f"on average {np.mean([h for _, h in runs]):+.2f} m above the line after 20 s"
+        )
+        return
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     for v_d in paper.EVAL_SPEEDS:
         runs = [fly(w, v_d, k, t, rollouts, args.reach) for k, w in enumerate(worlds)]
