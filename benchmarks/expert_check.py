@@ -8,8 +8,8 @@ operator's line the expert flies on average (the policy learns its route).
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
 
 `--empty` flies the `empty` corridor instead (10 noisy trials at 2 m/s) and reports the height
-after the first 20 s, as policy_check.py does for the policy: does the expert itself fly high
-where nothing is in the way?
+after the first 20 s, as policy_check.py does for the policy (does the expert itself fly high
+where nothing is in the way?), and its plan's cost-to-go just below, on and above the line.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from mavca import paper, profiles
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_ROLLOUTS, Expert
+from mavca.expert import EXPERT_ROLLOUTS, Expert, Plan
 from mavca.worlds import World, make_world
 
 N_WORLDS, FIRST_SEED = 10, 10**6
@@ -69,6 +69,14 @@ def main() -> None:
             f"expert in the empty corridor at 2.0 m/s: {sum(ok for ok, _ in runs)} / 10, "
             f"on average {np.mean([h for _, h in runs]):+.2f} m above the line after 20 s"
         )
+        plan = Plan(make_world("empty"))
+        heights = (-0.5, 0.0, 0.5)
+        cost = plan.cost_at(np.array([[50.0, 0.0, z] for z in heights]))
+        print(
+            "its plan's cost-to-go at x = 50 m on the line's column, z = -0.5 / 0 / +0.5 m:",
+            end=" ",
+        )
+        print(" / ".join(f"{c:.1f}" for c in cost))
         return
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     for v_d in paper.EVAL_SPEEDS:
