@@ -4,7 +4,7 @@ The same corridors as training's held-out evaluation (generator seeds from 10^6,
 for training); one trial each (seed k), at each evaluation speed. Also how high above the
 operator's line the expert flies on average (the policy learns its route).
 
-    python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake] [--reach R]
+    python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
 
 `--empty` flies the `empty` corridor instead (10 noisy trials at 2 m/s) and reports the height

@@ -23,6 +23,12 @@ candidate families (`rollouts`):
 - "brake": EXPERT_LEVELS for EXPERT_BRAKE_HOLDS steps, then the cascade brakes the lateral and
   vertical motion to rest, over EXPERT_BRAKE_HORIZON steps (4 s): a longer look-ahead whose
   candidates stay near where the manoeuvre ends.
+- "track": the "switch" candidates, scored not by the cost-to-go where they end but by how
+  closely they follow the plan's own path out of the current cell (EXPERT_TRACK_GAIN times the
+  squared lateral/vertical distance to it, summed over the rollout): the cost-to-go near the line
+  is shallow and lopsided (the floor's clearance penalty below, the near-tie bias above), which
+  the softmin turns into a climb; the path is on the line wherever the corridor is free, and
+  it turns away from an obstacle as early as the plan does.
 The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
 velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
 expert can label any state the policy visits.
@@ -62,7 +68,8 @@ EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 1
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
 EXPERT_BRAKE_HOLDS = (2, 4, 6)  # "brake" rollouts: steps the first level is held
 EXPERT_BRAKE_HORIZON = 20  # "brake" rollouts: steps of each candidate (4 s)
-EXPERT_ROLLOUTS = ("switch", "brake")  # candidate families (see the module docstring)
+EXPERT_TRACK_GAIN = 1.0  # "track" scoring: weight of the squared distance to the path [1/m^2]
+EXPERT_ROLLOUTS = ("switch", "brake", "track")  # candidate families (module docstring)
 EXPERT_REPLAN = 2.0  # windowed plans (reach): a new window every this many metres of x [m]
 EXPERT_BEHIND = 2.0  # windowed plans: obstacles kept behind the window's start [m]
 
@@ -129,6 +136,17 @@ class Plan:
             dj, dk = self.move[i, j, k]
             i, j, k = i + 1, j + int(dj), k + int(dk)
         return self.point((i, j, k))
+
+    def path(self, p: np.ndarray, cells: int) -> np.ndarray:
+        """The plan's path (cells + 1, 3) out of the cell nearest to p (as `ahead`), one point
+        per cell in x, ending early at the grid's last slice."""
+        i, j, k = self._start(p)
+        points = [self.point((i, j, k))]
+        for _ in range(min(cells, len(self.axes[0]) - 1 - i)):
+            dj, dk = self.move[i, j, k]
+            i, j, k = i + 1, j + int(dj), k + int(dk)
+            points.append(self.point((i, j, k)))
+        return np.array(points)
 
     def _start(self, p: np.ndarray) -> tuple[int, int, int]:
         i, j, k = self.index(p)
@@ -295,7 +313,7 @@ def candidate_jerk(rollouts: str, step: int, vel: np.ndarray, acc: np.ndarray) -
     """Lateral and vertical jerk (K, 2) [m/s^3] of every candidate of a family at rollout step
     `step`, from the candidates' velocities and accelerations (K, 3) (the "brake" family
     brakes through the cascade once its level is no longer held)."""
-    if rollouts == "switch":
+    if rollouts in ("switch", "track"):
         return _CANDIDATES[:, step] * paper.J_MAX
     hold = (step < _BRAKE_FIRST[:, 2])[:, None]
     brake = cascade(np.zeros_like(vel), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
@@ -307,9 +325,9 @@ def expert_action(
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
-    first moves (`rollouts`: "switch" or "brake", see the module docstring), scored by whether
-    their rollouts (exact triple integrator) stay clear and by the cost-to-go where they end;
-    temperature 0 takes the best one."""
+    first moves (`rollouts`: "switch", "brake" or "track", see the module docstring), scored by
+    whether their rollouts (exact triple integrator) stay clear and by the cost-to-go where they
+    end ("track": by their distance to the plan's path); temperature 0 takes the best one."""
     check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
@@ -320,7 +338,7 @@ def expert_action(
     u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
     u_x /= paper.J_MAX
 
-    if rollouts == "switch":
+    if rollouts in ("switch", "track"):
         first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
     else:
         first_moves, horizon = _BRAKE_FIRST[:, :2], EXPERT_BRAKE_HORIZON
@@ -329,6 +347,9 @@ def expert_action(
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
     penalty = np.zeros(k)
+    if rollouts == "track":  # the path as far as a rollout can get in x, plus two cells
+        reach = EXPERT_V_MAX_FACTOR * max(speed, abs(float(v[0]))) * horizon * dt
+        path = plan.path(p, int(np.ceil(reach / plan.resolution)) + 2)
     for step in range(horizon):
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
@@ -337,7 +358,13 @@ def expert_action(
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
         for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
-    score = penalty + plan.cost_at(pos) + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
+            if rollouts == "track":
+                off_y = q[:, 1] - np.interp(q[:, 0], path[:, 0], path[:, 1])
+                off_z = q[:, 2] - np.interp(q[:, 0], path[:, 0], path[:, 2])
+                penalty += EXPERT_TRACK_GAIN * (off_y**2 + off_z**2)
+    score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
+    if rollouts != "track":
+        score += plan.cost_at(pos)
     if temperature <= 0.0:
         first = first_moves[int(np.argmin(score))]
     else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate

@@ -295,7 +295,8 @@ class WarmStartArgs(_Section):
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
     expert_rollouts: str
-    """the expert's candidate family: "switch" (2.4 s) or "brake" (4 s; mavca.expert)"""
+    """the expert's candidates: "switch" (2.4 s), "brake" (4 s) or "track" (the "switch"
+    candidates scored by how closely they follow the plan's path; mavca.expert)"""
     expert_reach: float | None
     """metres ahead the expert plans on (mavca.expert.window; null: the whole corridor)"""
 

@@ -52,7 +52,9 @@ def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch", reach=No
     }
 
 
-@pytest.mark.parametrize(("rollouts", "reach"), [("switch", None), ("brake", None), ("switch", 20)])
+@pytest.mark.parametrize(
+    ("rollouts", "reach"), [("switch", None), ("brake", None), ("track", None), ("switch", 20)]
+)
 def test_expert_flies_through_the_gap_at_every_speed(rollouts, reach):
     world = _gap_world(-4.0)
     for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):
@@ -79,15 +81,44 @@ def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_
         "v_d": np.array([2.0, 0.0, 0.0]),
         "reference": np.array([4.0, 0.0, 0.0]),
     }
-    for rollouts in ("switch", "brake"):
+    for rollouts in ("switch", "brake", "track"):
         argmin = Expert(temperature=0.0, rollouts=rollouts).act({}, info)
         assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
         for t in (0.0, 2.0, 6.0):  # towards the gap at y = -4
             assert Expert(temperature=t, rollouts=rollouts).act({}, info)[1] < -0.1
     with pytest.raises(ValueError, match="temperature must be >= 0"):
         Expert(temperature=-1.0)
-    with pytest.raises(ValueError, match=r"rollouts must be one of \('switch', 'brake'\)"):
+    with pytest.raises(ValueError, match=r"rollouts must be one of \('switch', 'brake', 'track'\)"):
         Expert(rollouts="coast")
+
+
+def test_the_path_advances_one_cell_a_step_through_the_gap():
+    plan = Plan(_gap_world(4.0))
+    path = plan.path(np.zeros(3), 60)
+    assert len(path) == 61 and np.allclose(np.diff(path[:, 0]), plan.resolution)
+    at_wall = path[np.argmin(np.abs(path[:, 0] - 15.0))]
+    assert np.allclose(at_wall, plan.ahead(np.zeros(3), 15.0))
+    assert abs(at_wall[1] - 4.0) <= 1.0
+    assert len(plan.path(np.array([X_MAX - 1.0, 0.0, 0.0]), 60)) < 61  # stops at the grid's end
+
+
+def test_track_rollouts_hold_the_line_in_an_empty_corridor():
+    """Known answer: nothing in the way, so the plan's path is the line, and the "track" expert
+    flies it (the "switch" expert, scored by the lopsided cost-to-go, climbs to 0.6 m above it
+    on average here, up to 1.5 m)."""
+    shell = tuple(scenes.corridor_shell(*scenes.EMPTY_MATERIALS))
+    world = World("open", shell, scenes.CORRIDOR_BOUNDS, X_MAX)
+    env = TeleopEnv(v_d=2.0, image_size=(9, 16), world=world)
+    obs, info = env.reset(seed=0)
+    expert, offsets, done = Expert(rollouts="track"), [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+        offsets.append(info["position"] - info["reference"])
+        done = terminated or truncated
+    env.close()
+    settled = np.array(offsets)[int(10.0 * paper.F_S) :, 1:]  # after 10 s: the start offset gone
+    assert not info["collision"] and len(settled) > 0
+    assert np.abs(settled).mean(axis=0).max() < 0.15 and np.abs(settled).max() < 0.3
 
 
 def test_brake_rollouts_end_near_the_manoeuvre():

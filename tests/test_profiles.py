@@ -89,7 +89,8 @@ def test_bad_values_name_the_valid_ones(changes, message):
 
 
 def test_bad_expert_rollouts_name_the_valid_ones():
-    with pytest.raises(ValueError, match=r"expert_rollouts must be one of \('switch', 'brake'\)"):
+    valid = r"\('switch', 'brake', 'track'\)"
+    with pytest.raises(ValueError, match=r"expert_rollouts must be one of " + valid):
         P.with_changes("cpu", warm_start={"expert_rollouts": "coast"})
 
 
