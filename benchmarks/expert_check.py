@@ -6,10 +6,15 @@ operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
+    [--figure PATH]
 
 `--empty` flies the `empty` corridor instead (10 noisy trials at 2 m/s) and reports the height
 after the first 20 s, as policy_check.py does for the policy (does the expert itself fly high
 where nothing is in the way?), and its plan's cost-to-go just below, on and above the line.
+
+`--figure PATH` draws, instead, the "switch" and "track" experts' flights (one noisy trial,
+seed 0, 2 m/s, the given temperature) in the empty corridor and in the first held-out corridor,
+seen from above and from the side, with the plan's path from the line's start.
 """
 
 from __future__ import annotations
@@ -34,19 +39,52 @@ def fly(
     rollouts: str,
     reach: float | None,
     settle: int = 0,
-) -> tuple[bool, float]:
+) -> tuple[bool, float, np.ndarray]:
     """One noisy trial of the expert: (success, mean height above the operator's line [m]
-    after the first `settle` steps)."""
+    after the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done, height = Expert(temperature, rollouts, reach), False, []
+    expert, done, height, path = Expert(temperature, rollouts, reach), False, [], []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         height.append(info["position"][2] - info["reference"][2])
+        path.append(info["position"])
         done = terminated or truncated
     env.close()
-    return not (info["collision"] or info["deviation_exceeded"]), float(np.mean(height[settle:]))
+    ok = not (info["collision"] or info["deviation_exceeded"])
+    return ok, float(np.mean(height[settle:])), np.array(path)
+
+
+def routes_figure(path: str, temperature: float) -> None:
+    """The "switch" and "track" experts' flights and the plan's path, top and side views."""
+    import matplotlib.pyplot as plt
+
+    from mavca.figures import save
+    from mavca.plotting import draw_world_side, draw_world_topdown
+
+    worlds = [make_world("empty"), make_world("train", np.random.default_rng(FIRST_SEED))]
+    names = ("empty corridor", f"held-out training corridor {FIRST_SEED}")
+    fig, axes = plt.subplots(4, 1, figsize=(11, 10), height_ratios=[1.6, 1, 1.6, 1])
+    for w, name, (top, side) in zip(worlds, names, (axes[:2], axes[2:]), strict=True):
+        draw_world_topdown(w, top)
+        draw_world_side(w, side)
+        plan = Plan(w).path(np.zeros(3), 10_000)
+        top.plot(plan[:, 0], plan[:, 1], "k:", lw=1.2, label="plan's path")
+        side.plot(plan[:, 0], plan[:, 2], "k:", lw=1.2)
+        for rollouts, color in (("switch", "tab:orange"), ("track", "tab:blue")):
+            ok, height, p = fly(w, 2.0, 0, temperature, rollouts, None)
+            label = f"{rollouts}: {'success' if ok else 'failed'}, {height:+.2f} m above the line"
+            top.plot(p[:, 0], p[:, 1], color=color, lw=1.5, label=label)
+            side.plot(p[:, 0], p[:, 2], color=color, lw=1.5)
+        for ax in (top, side):
+            ax.set_aspect("auto")
+        side.set_ylim(-2.5, 4.0)
+        top.legend(loc="upper right", fontsize=8)
+        top.set_title(f"{name}, 2 m/s, T = {temperature:g}: top view", fontsize=10)
+        side.set_title("side view (z from -2.5 to 4 m)", fontsize=10)
+    fig.tight_layout()
+    print(f"saved {save(fig, path)}")
 
 
 def main() -> None:
@@ -58,16 +96,20 @@ def main() -> None:
         "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
     )
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
+    parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
     t, rollouts = args.temperature, args.rollouts
+    if args.figure:
+        routes_figure(args.figure, t)
+        return
     if args.empty:
         settle = int(20.0 * paper.F_S)
         runs = [
             fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle) for k in range(10)
         ]
         print(
-            f"expert in the empty corridor at 2.0 m/s: {sum(ok for ok, _ in runs)} / 10, "
-            f"on average {np.mean([h for _, h in runs]):+.2f} m above the line after 20 s"
+            f"expert in the empty corridor at 2.0 m/s: {sum(r[0] for r in runs)} / 10, "
+            f"on average {np.mean([r[1] for r in runs]):+.2f} m above the line after 20 s"
         )
         plan = Plan(make_world("empty"))
         heights = (-0.5, 0.0, 0.5)
@@ -81,7 +123,7 @@ def main() -> None:
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     for v_d in paper.EVAL_SPEEDS:
         runs = [fly(w, v_d, k, t, rollouts, args.reach) for k, w in enumerate(worlds)]
-        wins, height = sum(ok for ok, _ in runs), np.mean([h for _, h in runs])
+        wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
         print(
             f"expert (T = {t}, {rollouts}, reach {args.reach}) at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
