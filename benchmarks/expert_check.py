@@ -8,6 +8,10 @@ operator's line the expert flies on average (the policy learns its route).
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
     [--figure PATH]
 
+Room: the distance from each flown point's grid cell to the nearest cell within MAV radius +
+EXPERT_MARGIN of an obstacle (walls, floor and ceiling included), its median and 5th percentile
+per flight, averaged over the corridors.
+
 `--empty` flies the `empty` corridor instead (10 noisy trials at 2 m/s) and reports the height
 after the first 20 s, as policy_check.py does for the policy (does the expert itself fly high
 where nothing is in the way?), and its plan's cost-to-go just below, on and above the line.
@@ -121,13 +125,17 @@ def main() -> None:
         print(" / ".join(f"{c:.1f}" for c in cost))
         return
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
+    plans = [Plan(w) for w in worlds]
     for v_d in paper.EVAL_SPEEDS:
         runs = [fly(w, v_d, k, t, rollouts, args.reach) for k, w in enumerate(worlds)]
         wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
+        room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(
             f"expert (T = {t}, {rollouts}, reach {args.reach}) at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
-            f"on average {height:.2f} m above the operator's line",
+            f"on average {height:.2f} m above the operator's line; room beyond radius + margin "
+            f"{np.mean([np.median(c) for c in room]):.2f} m (median), "
+            f"{np.mean([np.percentile(c, 5) for c in room]):.2f} m (5th percentile)",
             flush=True,
         )
 

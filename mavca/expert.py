@@ -88,7 +88,7 @@ class Plan:
         penalty = np.maximum(0.0, 1.0 - clearance / EXPERT_CLEARANCE)
         cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + EXPERT_CLEARANCE_GAIN * penalty
         cell += EXPERT_SIDE_BIAS * (np.tanh(-gy) + np.tanh(-gz))  # near-ties: pass left, above
-        self.free = free
+        self.free, self.clearance = free, clearance  # clearance: to the nearest blocked cell [m]
         self.cost_to_go, self.move = _dynamic_programme(
             free, cell, xs, world.x_max, resolution, EXPERT_STRIDE
         )
@@ -115,6 +115,11 @@ class Plan:
         for a, ax in enumerate(self.axes[1:], start=1):
             out |= (pts[:, a] < ax[0]) | (pts[:, a] > ax[-1])
         return out | ~self.free[idx]
+
+    def clearance_at(self, pts: np.ndarray) -> np.ndarray:
+        """Distance [m] from the cells of points (N, 3) to the nearest blocked cell (0 inside
+        one): the room left beyond MAV radius + EXPERT_MARGIN."""
+        return self.clearance[self._indices(pts)]
 
     def cost_at(self, pts: np.ndarray) -> np.ndarray:
         """Cost-to-go of the cells of points (N, 3); blocked cells: the worst finite cost + 1."""

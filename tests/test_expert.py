@@ -92,6 +92,16 @@ def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_
         Expert(rollouts="coast")
 
 
+def test_clearance_is_the_room_beyond_radius_and_margin():
+    """The floor lies 2 m below the line; cells within MAV radius + margin (0.6 m) of it are
+    blocked, the nearest at z = -1.5 on the 0.5 m grid: 1.5 m of room on the line, 2.5 m a metre
+    above it, none inside the wall, 1 m in the 3 m gap's centre (its edges 1.5 m away, blocked
+    0.5 m from them)."""
+    plan = Plan(_gap_world(4.0))
+    pts = np.array([[5.0, 0.0, 0.0], [5.0, 0.0, 1.0], [15.0, 0.0, 0.0], [15.0, 4.0, 0.0]])
+    assert np.allclose(plan.clearance_at(pts), [1.5, 2.5, 0.0, 1.0])
+
+
 def test_the_path_advances_one_cell_a_step_through_the_gap():
     plan = Plan(_gap_world(4.0))
     path = plan.path(np.zeros(3), 60)
