@@ -6,7 +6,7 @@ operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
-    [--figure PATH]
+    [--clearance-gain G] (the plan's EXPERT_CLEARANCE_GAIN) [--figure PATH]
 
 Room: the distance from each flown point's grid cell to the nearest cell within MAV radius +
 EXPERT_MARGIN of an obstacle (walls, floor and ceiling included), its median and 5th percentile
@@ -29,7 +29,7 @@ import numpy as np
 
 from mavca import paper, profiles
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_ROLLOUTS, Expert, Plan
+from mavca.expert import EXPERT_CLEARANCE_GAIN, EXPERT_ROLLOUTS, Expert, Plan
 from mavca.worlds import World, make_world
 
 N_WORLDS, FIRST_SEED = 10, 10**6
@@ -43,12 +43,13 @@ def fly(
     rollouts: str,
     reach: float | None,
     settle: int = 0,
+    clearance_gain: float = EXPERT_CLEARANCE_GAIN,
 ) -> tuple[bool, float, np.ndarray]:
     """One noisy trial of the expert: (success, mean height above the operator's line [m]
     after the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done, height, path = Expert(temperature, rollouts, reach), False, [], []
+    expert, done, height, path = Expert(temperature, rollouts, reach, clearance_gain), False, [], []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
@@ -100,16 +101,18 @@ def main() -> None:
         "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
     )
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
+    parser.add_argument("--clearance-gain", type=float, default=EXPERT_CLEARANCE_GAIN)
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
-    t, rollouts = args.temperature, args.rollouts
+    t, rollouts, gain = args.temperature, args.rollouts, args.clearance_gain
     if args.figure:
         routes_figure(args.figure, t)
         return
     if args.empty:
         settle = int(20.0 * paper.F_S)
         runs = [
-            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle) for k in range(10)
+            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle, gain)
+            for k in range(10)
         ]
         print(
             f"expert in the empty corridor at 2.0 m/s: {sum(r[0] for r in runs)} / 10, "
@@ -127,11 +130,12 @@ def main() -> None:
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     plans = [Plan(w) for w in worlds]
     for v_d in paper.EVAL_SPEEDS:
-        runs = [fly(w, v_d, k, t, rollouts, args.reach) for k, w in enumerate(worlds)]
+        runs = [fly(w, v_d, k, t, rollouts, args.reach, 0, gain) for k, w in enumerate(worlds)]
         wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
         room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(
-            f"expert (T = {t}, {rollouts}, reach {args.reach}) at {v_d} m/s: "
+            f"expert (T = {t}, {rollouts}, reach {args.reach}, clearance gain {gain}) "
+            f"at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
             f"on average {height:.2f} m above the operator's line; room beyond radius + margin "
             f"{np.mean([np.median(c) for c in room]):.2f} m (median), "

@@ -77,7 +77,12 @@ EXPERT_BEHIND = 2.0  # windowed plans: obstacles kept behind the window's start 
 class Plan:
     """Cost-to-go of one world on the expert grid, and the greedy move out of every cell."""
 
-    def __init__(self, world: World, resolution: float = EXPERT_VOXEL) -> None:
+    def __init__(
+        self,
+        world: World,
+        resolution: float = EXPERT_VOXEL,
+        clearance_gain: float = EXPERT_CLEARANCE_GAIN,
+    ) -> None:
         self.world, self.resolution = world, resolution
         self.axes = metrics.dod_grid(world, resolution)
         xs, ys, zs = self.axes
@@ -86,7 +91,7 @@ class Plan:
         clearance = ndimage.distance_transform_edt(free) * resolution
         _, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
         penalty = np.maximum(0.0, 1.0 - clearance / EXPERT_CLEARANCE)
-        cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + EXPERT_CLEARANCE_GAIN * penalty
+        cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + clearance_gain * penalty
         cell += EXPERT_SIDE_BIAS * (np.tanh(-gy) + np.tanh(-gz))  # near-ties: pass left, above
         self.free, self.clearance = free, clearance  # clearance: to the nearest blocked cell [m]
         self.cost_to_go, self.move = _dynamic_programme(
@@ -216,12 +221,16 @@ class Expert:
         temperature: float = EXPERT_TEMPERATURE,
         rollouts: str = "switch",
         reach: float | None = None,
+        clearance_gain: float = EXPERT_CLEARANCE_GAIN,
     ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
         check_rollouts(rollouts)
         check_reach(reach)
+        if not clearance_gain >= 0.0:
+            raise ValueError(f"clearance_gain must be >= 0, got {clearance_gain}")
         self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
+        self.clearance_gain = float(clearance_gain)
         self._plans: dict[tuple[int, int], Plan] = {}
         self.world: World | None = None
 
@@ -234,7 +243,7 @@ class Expert:
             if len(self._plans) > 8:
                 self._plans.clear()
             seen = world if stretch < 0 else window(world, stretch * EXPERT_REPLAN, self.reach)
-            self._plans[key] = Plan(seen)
+            self._plans[key] = Plan(seen, clearance_gain=self.clearance_gain)
         self.world = world
         return self._plans[key]
 
