@@ -88,6 +88,8 @@ def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_
             assert Expert(temperature=t, rollouts=rollouts).act({}, info)[1] < -0.1
     with pytest.raises(ValueError, match="temperature must be >= 0"):
         Expert(temperature=-1.0)
+    with pytest.raises(ValueError, match="clearance_gain must be >= 0"):
+        Expert(clearance_gain=-1.0)
     with pytest.raises(ValueError, match=r"rollouts must be one of \('switch', 'brake', 'track'\)"):
         Expert(rollouts="coast")
 
