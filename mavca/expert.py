@@ -27,8 +27,9 @@ candidate families (`rollouts`):
   closely they follow the plan's own path out of the current cell (EXPERT_TRACK_GAIN times the
   squared lateral/vertical distance to it, summed over the rollout): the cost-to-go near the line
   is shallow and lopsided (the floor's clearance penalty below, the near-tie bias above), which
-  the softmin turns into a climb; the path is on the line wherever the corridor is free, and
-  it turns away from an obstacle as early as the plan does.
+  the softmin turns into a climb; the path is on the line wherever the corridor is free. It
+  flies as well, but passes obstacles as closely as the plan does, and its students succeed
+  less often (the README's Training section), so no profile uses it.
 The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
 velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
 expert can label any state the policy visits.
