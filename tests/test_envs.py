@@ -235,14 +235,15 @@ def fixed_command_rollout(steps: int = 40, command: bool = False) -> dict[str, n
 
 
 def test_fixed_command_episode_is_bit_identical_to_the_recorded_one():
-    """The episode recorded (tests/data) before commands could change, reproduced bit for bit;
-    resending the same command every step changes nothing either."""
+    """The episode recorded (tests/data) before commands could change, reproduced to the last
+    few bits (another CPU's libm may round exp/log one ulp apart: the reward differed by 6e-17
+    on one machine); resending the same command every step changes nothing at all."""
     with np.load(GOLDEN) as z:
         golden = {k: z[k] for k in z.files}
-    for command in (False, True):
-        run = fixed_command_rollout(command=command)
-        for key in ("state", "position", "reference", "reward", "ends"):
-            np.testing.assert_array_equal(run[key], golden[key], err_msg=key)
+    plain, resent = fixed_command_rollout(command=False), fixed_command_rollout(command=True)
+    for key in ("state", "position", "reference", "reward", "ends"):
+        np.testing.assert_allclose(plain[key], golden[key], rtol=1e-12, atol=1e-12, err_msg=key)
+        np.testing.assert_array_equal(resent[key], plain[key], err_msg=key)
 
 
 def test_command_integrates_into_the_reference_and_the_state():
