@@ -6,7 +6,7 @@ operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
-    [--clearance-gain G] (the plan's EXPERT_CLEARANCE_GAIN) [--figure PATH]
+    [--clearance-gain G] [--figure PATH]
 
 Room: the distance from each flown point's grid cell to the nearest cell within MAV radius +
 EXPERT_MARGIN of an obstacle (walls, floor and ceiling included), its median and 5th percentile
@@ -101,7 +101,7 @@ def main() -> None:
         "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
     )
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
-    parser.add_argument("--clearance-gain", type=float, default=EXPERT_CLEARANCE_GAIN)
+    parser.add_argument("--clearance-gain", type=float, default=ws.expert_clearance_gain)
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
     t, rollouts, gain = args.temperature, args.rollouts, args.clearance_gain

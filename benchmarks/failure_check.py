@@ -89,7 +89,9 @@ def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
     env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
     obs, info = env.reset(seed=k)
     ws = load_profile("cpu").warm_start
-    expert = Expert(ws.expert_temperature, ws.expert_rollouts, ws.expert_reach)
+    expert = Expert(
+        ws.expert_temperature, ws.expert_rollouts, ws.expert_reach, ws.expert_clearance_gain
+    )
     expert.reset(info["world"])
     rows, done = [], False
     while not done:

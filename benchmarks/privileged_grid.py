@@ -10,9 +10,9 @@ the cpu route with a perfect encoder.
 
 `--frames K` gives the actor the last K grids (the oldest repeated at an episode's start): does
 memory of what has left the view help? `--temperature` / `--rollouts` / `--reach` /
-`--clearance-gain` pick the expert (default: the cpu profile's; the plan's
-EXPERT_CLEARANCE_GAIN). `--worlds N` flies the last round's actor on
-held_out_check.py's N further held-out corridors at each evaluation speed, one noisy trial each.
+`--clearance-gain` pick the expert (default: the cpu profile's). `--worlds N` flies the last
+round's actor on held_out_check.py's N further held-out corridors at each evaluation speed, one
+noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
@@ -35,7 +35,7 @@ from held_out_check import FIRST_SEED as FURTHER_SEED  # benchmarks/, beside thi
 
 from mavca import paper
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_CLEARANCE_GAIN, EXPERT_ROLLOUTS, Expert
+from mavca.expert import EXPERT_ROLLOUTS, Expert
 from mavca.pretrain import depth_targets
 from mavca.profiles import load_profile
 from mavca.worlds import make_world
@@ -194,7 +194,7 @@ def main() -> None:
     parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
     parser.add_argument("--reach", type=float, default=ws.expert_reach)
     parser.add_argument(
-        "--clearance-gain", type=float, default=EXPERT_CLEARANCE_GAIN, help="the plan's"
+        "--clearance-gain", type=float, default=ws.expert_clearance_gain, help="the plan's"
     )
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
     parser.add_argument("--demo-steps", type=int, default=ws.demo_steps)

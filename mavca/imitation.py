@@ -29,7 +29,7 @@ import torch as th
 from gymnasium import spaces
 
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_TEMPERATURE, Expert
+from mavca.expert import EXPERT_CLEARANCE_GAIN, EXPERT_TEMPERATURE, Expert
 from mavca.profiles import Profile, load_profile
 
 
@@ -48,6 +48,7 @@ def collect(
     expert_temperature: float = EXPERT_TEMPERATURE,
     expert_rollouts: str = "switch",
     expert_reach: float | None = None,
+    expert_clearance_gain: float = EXPERT_CLEARANCE_GAIN,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -64,7 +65,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert(expert_temperature, expert_rollouts, expert_reach)
+    expert = Expert(expert_temperature, expert_rollouts, expert_reach, expert_clearance_gain)
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
@@ -318,7 +319,8 @@ def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
 
 def collect_kwargs(prof: Profile) -> dict:
     """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
-    depth grid, speeds, the expert's temperature, rollouts and reach); the demonstrations add their
+    depth grid, speeds, the expert's temperature, rollouts, reach and clearance gain); the
+    demonstrations add their
     perturbation."""
     ws, pre = prof.warm_start, prof.pretrain
     return dict(
@@ -329,6 +331,7 @@ def collect_kwargs(prof: Profile) -> dict:
         expert_temperature=ws.expert_temperature,
         expert_rollouts=ws.expert_rollouts,
         expert_reach=ws.expert_reach,
+        expert_clearance_gain=ws.expert_clearance_gain,
     )
 
 

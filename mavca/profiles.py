@@ -299,6 +299,9 @@ class WarmStartArgs(_Section):
     candidates scored by how closely they follow the plan's path; mavca.expert)"""
     expert_reach: float | None
     """metres ahead the expert plans on (mavca.expert.window; null: the whole corridor)"""
+    expert_clearance_gain: float
+    """weight of the clearance penalty in the expert plan's edge cost (mavca.expert; higher:
+    the plan keeps more room around obstacles)"""
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
@@ -309,6 +312,10 @@ class WarmStartArgs(_Section):
             )
         check_rollouts(self.expert_rollouts, "warm_start.expert_rollouts")
         check_reach(self.expert_reach, "warm_start.expert_reach")
+        if not self.expert_clearance_gain >= 0.0:
+            raise ValueError(
+                f"warm_start.expert_clearance_gain must be >= 0, got {self.expert_clearance_gain}"
+            )
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:

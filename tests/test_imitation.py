@@ -32,6 +32,7 @@ WARM = {
     "expert_temperature": 6.0,
     "expert_rollouts": "switch",
     "expert_reach": None,
+    "expert_clearance_gain": 4.0,
 }
 
 

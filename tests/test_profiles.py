@@ -100,6 +100,16 @@ def test_bad_expert_reach_names_the_valid_ones(reach):
         P.with_changes("cpu", warm_start={"expert_reach": reach})
 
 
+def test_expert_clearance_gain_is_checked_and_reaches_the_expert():
+    from mavca.imitation import collect_kwargs
+
+    with pytest.raises(ValueError, match=r"expert_clearance_gain must be >= 0"):
+        P.with_changes("cpu", warm_start={"expert_clearance_gain": -1.0})
+    assert collect_kwargs(P.load_profile("cpu"))["expert_clearance_gain"] == 4.0
+    prof = P.with_changes("cpu", warm_start={"expert_clearance_gain": 12.0})
+    assert collect_kwargs(prof)["expert_clearance_gain"] == 12.0
+
+
 def test_expert_reach_reaches_the_expert():
     from mavca.imitation import collect_kwargs
 

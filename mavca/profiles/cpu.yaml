@@ -84,6 +84,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
   expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
   expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
+  expert_clearance_gain: 4.0    # weight of the plan's clearance penalty (more: more room kept)
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
 pipeline:

@@ -159,3 +159,4 @@ warm_start:
   expert_temperature: 6.0
   expert_rollouts: switch
   expert_reach: null
+  expert_clearance_gain: 4.0
