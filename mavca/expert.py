@@ -228,8 +228,7 @@ class Expert:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
         check_rollouts(rollouts)
         check_reach(reach)
-        if not clearance_gain >= 0.0:
-            raise ValueError(f"clearance_gain must be >= 0, got {clearance_gain}")
+        check_clearance_gain(clearance_gain)
         self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
         self.clearance_gain = float(clearance_gain)
         self._plans: dict[tuple[int, int], Plan] = {}
@@ -274,6 +273,12 @@ def window(world: World, x: float, reach: float) -> World:
     bounds = ((max(lo[0], start), lo[1], lo[2]), tuple(hi))
     name = f"{world.name}[{x:g}+{reach:g}]"
     return World(name, kept, bounds, min(world.x_max, end), outdoor=world.outdoor)
+
+
+def check_clearance_gain(gain: float, name: str = "clearance_gain") -> None:
+    """ValueError unless the plan's clearance gain is >= 0."""
+    if not gain >= 0.0:
+        raise ValueError(f"{name} must be >= 0, got {gain}")
 
 
 def _x_half_extent(p: Primitive) -> float:
@@ -363,8 +368,8 @@ def expert_action(
     acc = np.tile(a, (k, 1))
     penalty = np.zeros(k)
     if rollouts == "track":  # the path as far as a rollout can get in x, plus two cells
-        reach = EXPERT_V_MAX_FACTOR * max(speed, abs(float(v[0]))) * horizon * dt
-        path = plan.path(p, int(np.ceil(reach / plan.resolution)) + 2)
+        farthest = EXPERT_V_MAX_FACTOR * max(speed, abs(float(v[0]))) * horizon * dt
+        path = plan.path(p, int(np.ceil(farthest / plan.resolution)) + 2)
     for step in range(horizon):
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0

@@ -320,8 +320,7 @@ def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
 def collect_kwargs(prof: Profile) -> dict:
     """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
     depth grid, speeds, the expert's temperature, rollouts, reach and clearance gain); the
-    demonstrations add their
-    perturbation."""
+    demonstrations add their perturbation."""
     ws, pre = prof.warm_start, prof.pretrain
     return dict(
         image_size=tuple(prof.env.image_size),

@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import check_reach, check_rollouts
+from mavca.expert import check_clearance_gain, check_reach, check_rollouts
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 ENCODER_AUGMENTATIONS = ("flip", "jitter")  # mavca.pretrain.AUGMENTATIONS implements them
@@ -312,10 +312,7 @@ class WarmStartArgs(_Section):
             )
         check_rollouts(self.expert_rollouts, "warm_start.expert_rollouts")
         check_reach(self.expert_reach, "warm_start.expert_reach")
-        if not self.expert_clearance_gain >= 0.0:
-            raise ValueError(
-                f"warm_start.expert_clearance_gain must be >= 0, got {self.expert_clearance_gain}"
-            )
+        check_clearance_gain(self.expert_clearance_gain, "warm_start.expert_clearance_gain")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:
