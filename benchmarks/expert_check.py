@@ -6,7 +6,7 @@ operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
-    [--clearance-gain G] [--figure PATH]
+    [--clearance-gain G] [--path-gain W] [--room-from-obstacles] [--figure PATH]
 
 Room: the distance from each flown point's grid cell to the nearest cell within MAV radius +
 EXPERT_MARGIN of an obstacle (walls, floor and ceiling included), its median and 5th percentile
@@ -44,12 +44,15 @@ def fly(
     reach: float | None,
     settle: int = 0,
     clearance_gain: float = EXPERT_CLEARANCE_GAIN,
+    path_gain: float = 0.0,
+    structure_clearance: bool = True,
 ) -> tuple[bool, float, np.ndarray]:
     """One noisy trial of the expert: (success, mean height above the operator's line [m]
     after the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done, height, path = Expert(temperature, rollouts, reach, clearance_gain), False, [], []
+    expert = Expert(temperature, rollouts, reach, clearance_gain, path_gain, structure_clearance)
+    done, height, path = False, [], []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
@@ -102,16 +105,24 @@ def main() -> None:
     )
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
     parser.add_argument("--clearance-gain", type=float, default=ws.expert_clearance_gain)
+    parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
+    parser.add_argument(
+        "--room-from-obstacles",
+        action="store_true",
+        default=not ws.expert_structure_clearance,
+        help="the floor, walls and ceiling do not count in the clearance penalty",
+    )
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
     t, rollouts, gain = args.temperature, args.rollouts, args.clearance_gain
+    extra = (args.path_gain, not args.room_from_obstacles)
     if args.figure:
         routes_figure(args.figure, t)
         return
     if args.empty:
         settle = int(20.0 * paper.F_S)
         runs = [
-            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle, gain)
+            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle, gain, *extra)
             for k in range(10)
         ]
         print(
@@ -130,11 +141,14 @@ def main() -> None:
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     plans = [Plan(w) for w in worlds]
     for v_d in paper.EVAL_SPEEDS:
-        runs = [fly(w, v_d, k, t, rollouts, args.reach, 0, gain) for k, w in enumerate(worlds)]
+        runs = [
+            fly(w, v_d, k, t, rollouts, args.reach, 0, gain, *extra) for k, w in enumerate(worlds)
+        ]
         wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
         room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(
-            f"expert (T = {t}, {rollouts}, reach {args.reach}, clearance gain {gain}) "
+            f"expert (T = {t}, {rollouts}, reach {args.reach}, clearance gain {gain}, "
+            f"path gain {extra[0]}, room from {'all' if extra[1] else 'obstacles'}) "
             f"at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
             f"on average {height:.2f} m above the operator's line; room beyond radius + margin "

@@ -90,7 +90,12 @@ def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
     obs, info = env.reset(seed=k)
     ws = load_profile("cpu").warm_start
     expert = Expert(
-        ws.expert_temperature, ws.expert_rollouts, ws.expert_reach, ws.expert_clearance_gain
+        ws.expert_temperature,
+        ws.expert_rollouts,
+        ws.expert_reach,
+        ws.expert_clearance_gain,
+        ws.expert_path_gain,
+        ws.expert_structure_clearance,
     )
     expert.reset(info["world"])
     rows, done = [], False

@@ -10,9 +10,9 @@ the cpu route with a perfect encoder.
 
 `--frames K` gives the actor the last K grids (the oldest repeated at an episode's start): does
 memory of what has left the view help? `--temperature` / `--rollouts` / `--reach` /
-`--clearance-gain` pick the expert (default: the cpu profile's). `--worlds N` flies the last
-round's actor on held_out_check.py's N further held-out corridors at each evaluation speed, one
-noisy trial each.
+`--clearance-gain` / `--path-gain` / `--room-from-obstacles` pick the expert (default: the cpu
+profile's). `--worlds N` flies the last round's actor on held_out_check.py's N further
+held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
@@ -196,6 +196,13 @@ def main() -> None:
     parser.add_argument(
         "--clearance-gain", type=float, default=ws.expert_clearance_gain, help="the plan's"
     )
+    parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
+    parser.add_argument(
+        "--room-from-obstacles",
+        action="store_true",
+        default=not ws.expert_structure_clearance,
+        help="the floor, walls and ceiling do not count in the clearance penalty",
+    )
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
     parser.add_argument("--demo-steps", type=int, default=ws.demo_steps)
     parser.add_argument("--dagger-steps", type=int, default=ws.dagger_steps)
@@ -210,7 +217,15 @@ def main() -> None:
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     grid, frames, t0 = tuple(args.grid), args.frames, time.time()
-    common = (grid, frames, (args.temperature, args.rollouts, args.reach, args.clearance_gain))
+    expert_args = (
+        args.temperature,
+        args.rollouts,
+        args.reach,
+        args.clearance_gain,
+        args.path_gain,
+        not args.room_from_obstacles,
+    )
+    common = (grid, frames, expert_args)
     x, y, episodes, wins = collect_parallel(args.demo_steps, 0, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None

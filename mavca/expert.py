@@ -30,6 +30,12 @@ candidate families (`rollouts`):
   the softmin turns into a climb; the path is on the line wherever the corridor is free. It
   flies as well, but passes obstacles as closely as the plan does, and its students succeed
   less often (the README's Training section), so no profile uses it.
+Two options shape the "switch" and "brake" experts further: `path_gain` adds that weight
+[1/m^2] times the rollouts' squared distance to the plan's path to their score (the cost-to-go
+then decides where to go, the path term keeps them from drifting up the shallow cost-to-go where
+nothing is near), and `structure_clearance=False` measures the plan's room from the placed
+obstacles only (the floor, walls and ceiling still block, but no longer push the plan up: the
+line runs 2 m above the floor, within the clearance threshold of its blocked cells).
 The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
 velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
 expert can label any state the policy visits.
@@ -49,7 +55,7 @@ from scipy import ndimage
 
 from mavca import dynamics, metrics, paper
 from mavca.baseline import cascade
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
 
 EXPERT_VOXEL = 0.5  # grid of the plan [m] (the S-DOD grid)
 EXPERT_MARGIN = 0.3  # blocked within MAV radius + this of an obstacle [m]
@@ -83,15 +89,23 @@ class Plan:
         world: World,
         resolution: float = EXPERT_VOXEL,
         clearance_gain: float = EXPERT_CLEARANCE_GAIN,
+        structure_clearance: bool = True,
     ) -> None:
         self.world, self.resolution = world, resolution
         self.axes = metrics.dod_grid(world, resolution)
         xs, ys, zs = self.axes
-        blocked = metrics.blocked_mask(world, self.axes, paper.MAV_RADIUS + EXPERT_MARGIN)
-        free = ~blocked
+        inflate = paper.MAV_RADIUS + EXPERT_MARGIN
+        free = ~metrics.blocked_mask(world, self.axes, inflate)
         clearance = ndimage.distance_transform_edt(free) * resolution
+        if structure_clearance:
+            room = clearance
+        else:  # room from placed obstacles only: the floor, walls and ceiling only block
+            room = ndimage.distance_transform_edt(
+                ~metrics.blocked_mask(obstacles(world), self.axes, inflate)
+            )
+            room *= resolution
         _, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
-        penalty = np.maximum(0.0, 1.0 - clearance / EXPERT_CLEARANCE)
+        penalty = np.maximum(0.0, 1.0 - room / EXPERT_CLEARANCE)
         cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + clearance_gain * penalty
         cell += EXPERT_SIDE_BIAS * (np.tanh(-gy) + np.tanh(-gz))  # near-ties: pass left, above
         self.free, self.clearance = free, clearance  # clearance: to the nearest blocked cell [m]
@@ -223,14 +237,18 @@ class Expert:
         rollouts: str = "switch",
         reach: float | None = None,
         clearance_gain: float = EXPERT_CLEARANCE_GAIN,
+        path_gain: float = 0.0,
+        structure_clearance: bool = True,
     ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
         check_rollouts(rollouts)
         check_reach(reach)
         check_clearance_gain(clearance_gain)
+        check_path_gain(path_gain)
         self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
-        self.clearance_gain = float(clearance_gain)
+        self.clearance_gain, self.path_gain = float(clearance_gain), float(path_gain)
+        self.structure_clearance = bool(structure_clearance)
         self._plans: dict[tuple[int, int], Plan] = {}
         self.world: World | None = None
 
@@ -243,7 +261,11 @@ class Expert:
             if len(self._plans) > 8:
                 self._plans.clear()
             seen = world if stretch < 0 else window(world, stretch * EXPERT_REPLAN, self.reach)
-            self._plans[key] = Plan(seen, clearance_gain=self.clearance_gain)
+            self._plans[key] = Plan(
+                seen,
+                clearance_gain=self.clearance_gain,
+                structure_clearance=self.structure_clearance,
+            )
         self.world = world
         return self._plans[key]
 
@@ -256,7 +278,7 @@ class Expert:
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world, float(info["position"][0]))
-        return expert_action(plan, info, self.temperature, self.rollouts)
+        return expert_action(plan, info, self.temperature, self.rollouts, self.path_gain)
 
 
 def window(world: World, x: float, reach: float) -> World:
@@ -275,10 +297,23 @@ def window(world: World, x: float, reach: float) -> World:
     return World(name, kept, bounds, min(world.x_max, end), outdoor=world.outdoor)
 
 
+def obstacles(world: World) -> World:
+    """`world` without its structure (floor, walls, ceiling, ground, fence): what is placed in
+    it."""
+    placed = tuple(p for p in world.primitives if p.label not in STRUCTURE_LABELS)
+    return World(world.name, placed, world.bounds, world.x_max, outdoor=world.outdoor)
+
+
 def check_clearance_gain(gain: float, name: str = "clearance_gain") -> None:
     """ValueError unless the plan's clearance gain is >= 0."""
     if not gain >= 0.0:
         raise ValueError(f"{name} must be >= 0, got {gain}")
+
+
+def check_path_gain(gain: float, name: str = "path_gain") -> None:
+    """ValueError unless the weight of the distance to the plan's path is >= 0."""
+    if not gain >= 0.0:
+        raise ValueError(f"{name} must be >= 0 [1/m^2], got {gain}")
 
 
 def _x_half_extent(p: Primitive) -> float:
@@ -341,13 +376,19 @@ def candidate_jerk(rollouts: str, step: int, vel: np.ndarray, acc: np.ndarray) -
 
 
 def expert_action(
-    plan: Plan, info: Mapping, temperature: float = EXPERT_TEMPERATURE, rollouts: str = "switch"
+    plan: Plan,
+    info: Mapping,
+    temperature: float = EXPERT_TEMPERATURE,
+    rollouts: str = "switch",
+    path_gain: float = 0.0,
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
     first moves (`rollouts`: "switch", "brake" or "track", see the module docstring), scored by
     whether their rollouts (exact triple integrator) stay clear and by the cost-to-go where they
-    end ("track": by their distance to the plan's path); temperature 0 takes the best one."""
+    end ("track": by their distance to the plan's path); temperature 0 takes the best one.
+    `path_gain` adds, for "switch" and "brake", that weight [1/m^2] times the squared distance
+    of the rollouts to the plan's path to the score ("track" has EXPERT_TRACK_GAIN)."""
     check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
@@ -367,7 +408,8 @@ def expert_action(
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
     penalty = np.zeros(k)
-    if rollouts == "track":  # the path as far as a rollout can get in x, plus two cells
+    to_path = EXPERT_TRACK_GAIN if rollouts == "track" else path_gain
+    if to_path > 0.0:  # the path as far as a rollout can get in x, plus two cells
         farthest = EXPERT_V_MAX_FACTOR * max(speed, abs(float(v[0]))) * horizon * dt
         path = plan.path(p, int(np.ceil(farthest / plan.resolution)) + 2)
     for step in range(horizon):
@@ -378,10 +420,10 @@ def expert_action(
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
         for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
-            if rollouts == "track":
+            if to_path > 0.0:
                 off_y = q[:, 1] - np.interp(q[:, 0], path[:, 0], path[:, 1])
                 off_z = q[:, 2] - np.interp(q[:, 0], path[:, 0], path[:, 2])
-                penalty += EXPERT_TRACK_GAIN * (off_y**2 + off_z**2)
+                penalty += to_path * (off_y**2 + off_z**2)
     score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
     if rollouts != "track":
         score += plan.cost_at(pos)

@@ -49,6 +49,8 @@ def collect(
     expert_rollouts: str = "switch",
     expert_reach: float | None = None,
     expert_clearance_gain: float = EXPERT_CLEARANCE_GAIN,
+    expert_path_gain: float = 0.0,
+    expert_structure_clearance: bool = True,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -65,7 +67,14 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert(expert_temperature, expert_rollouts, expert_reach, expert_clearance_gain)
+    expert = Expert(
+        expert_temperature,
+        expert_rollouts,
+        expert_reach,
+        expert_clearance_gain,
+        expert_path_gain,
+        expert_structure_clearance,
+    )
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
@@ -319,8 +328,7 @@ def narrow_policy(model, log_std: float) -> None:  # noqa: ANN001
 
 def collect_kwargs(prof: Profile) -> dict:
     """The arguments of `collect` that a profile fixes for every warm-start flight (camera,
-    depth grid, speeds, the expert's temperature, rollouts, reach and clearance gain); the
-    demonstrations add their perturbation."""
+    depth grid, speeds, the expert's settings); the demonstrations add their perturbation."""
     ws, pre = prof.warm_start, prof.pretrain
     return dict(
         image_size=tuple(prof.env.image_size),
@@ -331,6 +339,8 @@ def collect_kwargs(prof: Profile) -> dict:
         expert_rollouts=ws.expert_rollouts,
         expert_reach=ws.expert_reach,
         expert_clearance_gain=ws.expert_clearance_gain,
+        expert_path_gain=ws.expert_path_gain,
+        expert_structure_clearance=ws.expert_structure_clearance,
     )
 
 

@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import check_clearance_gain, check_reach, check_rollouts
+from mavca.expert import check_clearance_gain, check_path_gain, check_reach, check_rollouts
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 ENCODER_AUGMENTATIONS = ("flip", "jitter")  # mavca.pretrain.AUGMENTATIONS implements them
@@ -302,6 +302,12 @@ class WarmStartArgs(_Section):
     expert_clearance_gain: float
     """weight of the clearance penalty in the expert plan's edge cost (mavca.expert; higher:
     the plan keeps more room around obstacles)"""
+    expert_path_gain: float
+    """weight [1/m^2] of the rollouts' squared distance to the plan's path, added to the
+    "switch" and "brake" candidates' scores (mavca.expert; 0: the cost-to-go alone)"""
+    expert_structure_clearance: bool
+    """whether the floor, walls and ceiling count in the plan's clearance penalty (false: only
+    the placed obstacles do; the structure still blocks)"""
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
@@ -313,6 +319,7 @@ class WarmStartArgs(_Section):
         check_rollouts(self.expert_rollouts, "warm_start.expert_rollouts")
         check_reach(self.expert_reach, "warm_start.expert_reach")
         check_clearance_gain(self.expert_clearance_gain, "warm_start.expert_clearance_gain")
+        check_path_gain(self.expert_path_gain, "warm_start.expert_path_gain")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:

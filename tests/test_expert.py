@@ -7,7 +7,7 @@ import pytest
 
 from mavca import paper
 from mavca.envs import TeleopEnv
-from mavca.expert import Expert, Plan
+from mavca.expert import Expert, Plan, obstacles
 from mavca.worlds import scenes
 from mavca.worlds.primitives import Primitive, World
 
@@ -36,10 +36,12 @@ def test_plan_goes_through_the_gap_and_back_to_the_line():
     assert np.isinf(plan.cost_to_go[plan.index(np.array([15.0, 0.0, 0.0]))])  # the wall
 
 
-def _fly(world: World, v_d: float, seed: int, rollouts: str = "switch", reach=None) -> dict:
+def _fly(
+    world: World, v_d: float, seed: int, rollouts: str = "switch", reach=None, **kwargs
+) -> dict:
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
     obs, info = env.reset(seed=seed)
-    expert, path, done = Expert(rollouts=rollouts, reach=reach), [], False
+    expert, path, done = Expert(rollouts=rollouts, reach=reach, **kwargs), [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         path.append(info["position"])
@@ -131,6 +133,41 @@ def test_track_rollouts_hold_the_line_in_an_empty_corridor():
     settled = np.array(offsets)[int(10.0 * paper.F_S) :, 1:]  # after 10 s: the start offset gone
     assert not info["collision"] and len(settled) > 0
     assert np.abs(settled).mean(axis=0).max() < 0.15 and np.abs(settled).max() < 0.3
+
+
+def test_room_from_obstacles_only_leaves_the_line_free_of_penalty():
+    """Known answer: in an empty corridor with only placed obstacles counting for room, every
+    cell costs 1 + distance to the line (+ the side bias, 0 on it), so the cost-to-go on the
+    line is the distance left to the goal. Counting the floor, a cell 1 m below the line costs
+    clearance_gain * (1 - 0.5 / 1.5) more per metre (0.5 m of room: the floor's blocked cells
+    begin at z = -1.5, under the 1.5 m threshold)."""
+    shell = tuple(scenes.corridor_shell(*scenes.EMPTY_MATERIALS))
+    world = World("open", shell, scenes.CORRIDOR_BOUNDS, X_MAX)
+    assert obstacles(world).primitives == ()
+    assert len(obstacles(_gap_world(4.0)).primitives) == 2  # the wall's two boxes stay
+    free_room = Plan(world, clearance_gain=12.0, structure_clearance=False)
+    on_line = free_room.cost_at(np.array([[10.0, 0.0, 0.0], [30.0, 0.0, 0.0]]))
+    assert np.allclose(on_line, [X_MAX - 10.0, X_MAX - 30.0])
+    below = np.array([[39.0, 0.0, -1.0]])  # one cell-pair's worth from the goal: no detour
+    floor_room = Plan(world, clearance_gain=12.0)
+    extra = floor_room.cost_at(below) - free_room.cost_at(below)
+    assert np.allclose(extra, 1.0 * 12.0 * (1.0 - 0.5 / 1.5))
+
+
+def test_path_gain_holds_the_line_where_the_cost_to_go_alone_climbs():
+    """The "switch" candidates scored by the cost-to-go plus 0.3 m^-2 times their squared
+    distance to the plan's path (room from obstacles only) stay near the line of an empty
+    corridor, and still fly the gap world."""
+    shell = tuple(scenes.corridor_shell(*scenes.EMPTY_MATERIALS))
+    world = World("open", shell, scenes.CORRIDOR_BOUNDS, X_MAX)
+    kwargs = {"clearance_gain": 12.0, "path_gain": 0.3, "structure_clearance": False}
+    flight = _fly(world, 2.0, 0, **kwargs)
+    settled = flight["path"][int(10.0 * paper.F_S) :, 1:]
+    assert not flight["collision"] and np.abs(settled).mean(axis=0).max() < 0.3
+    gap = _fly(_gap_world(-4.0), 3.0, 1, **kwargs)
+    assert not (gap["collision"] or gap["deviation"])
+    with pytest.raises(ValueError, match="path_gain must be >= 0"):
+        Expert(path_gain=-1.0)
 
 
 def test_brake_rollouts_end_near_the_manoeuvre():

@@ -33,6 +33,8 @@ WARM = {
     "expert_rollouts": "switch",
     "expert_reach": None,
     "expert_clearance_gain": 4.0,
+    "expert_path_gain": 0.0,
+    "expert_structure_clearance": True,
 }
 
 

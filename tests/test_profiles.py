@@ -110,6 +110,20 @@ def test_expert_clearance_gain_is_checked_and_reaches_the_expert():
     assert collect_kwargs(prof)["expert_clearance_gain"] == 12.0
 
 
+def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expert():
+    from mavca.imitation import collect_kwargs
+
+    with pytest.raises(ValueError, match=r"expert_path_gain must be >= 0"):
+        P.with_changes("cpu", warm_start={"expert_path_gain": -0.1})
+    shipped = collect_kwargs(P.load_profile("cpu"))
+    assert shipped["expert_path_gain"] == 0.0 and shipped["expert_structure_clearance"] is True
+    prof = P.with_changes(
+        "cpu", warm_start={"expert_path_gain": 0.3, "expert_structure_clearance": False}
+    )
+    kwargs = collect_kwargs(prof)
+    assert kwargs["expert_path_gain"] == 0.3 and kwargs["expert_structure_clearance"] is False
+
+
 def test_expert_reach_reaches_the_expert():
     from mavca.imitation import collect_kwargs
 

@@ -160,3 +160,5 @@ warm_start:
   expert_rollouts: switch
   expert_reach: null
   expert_clearance_gain: 4.0
+  expert_path_gain: 0.0
+  expert_structure_clearance: true
