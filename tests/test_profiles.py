@@ -105,9 +105,9 @@ def test_expert_clearance_gain_is_checked_and_reaches_the_expert():
 
     with pytest.raises(ValueError, match=r"expert_clearance_gain must be >= 0"):
         P.with_changes("cpu", warm_start={"expert_clearance_gain": -1.0})
-    assert collect_kwargs(P.load_profile("cpu"))["expert_clearance_gain"] == 4.0
-    prof = P.with_changes("cpu", warm_start={"expert_clearance_gain": 12.0})
-    assert collect_kwargs(prof)["expert_clearance_gain"] == 12.0
+    assert collect_kwargs(P.load_profile("cpu"))["expert_clearance_gain"] == 12.0
+    prof = P.with_changes("cpu", warm_start={"expert_clearance_gain": 4.0})
+    assert collect_kwargs(prof)["expert_clearance_gain"] == 4.0
 
 
 def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expert():

@@ -84,7 +84,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
   expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
   expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
-  expert_clearance_gain: 4.0    # weight of the plan's clearance penalty (more: more room kept)
+  expert_clearance_gain: 12.0   # weight of the plan's clearance penalty (more: more room kept)
   expert_path_gain: 0.0         # [1/m^2] weight of the distance to the plan's path (switch, brake)
   expert_structure_clearance: true  # floor, walls, ceiling count in the clearance penalty
 

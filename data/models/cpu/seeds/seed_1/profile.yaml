@@ -159,6 +159,6 @@ warm_start:
   expert_temperature: 6.0
   expert_rollouts: switch
   expert_reach: null
-  expert_clearance_gain: 4.0
+  expert_clearance_gain: 12.0
   expert_path_gain: 0.0
   expert_structure_clearance: true
