@@ -25,6 +25,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import sys
 import tempfile
 import time
@@ -324,13 +325,16 @@ def _execute(stage: str, params: dict, executed: Path) -> None:
 # What papermill and Jupyter record that changes on every run although the results do not.
 VOLATILE_PAPERMILL = ("start_time", "end_time", "duration", "input_path", "output_path")
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"  # progress bars: random ids, timings
+KERNEL_CELL_FILE = re.compile(r"\S*ipykernel_\d+[/\\]\d+\.py")  # a cell's temporary file name
 
 
 def strip_volatile(path: str | Path) -> None:
     """Drop an executed notebook's run-specific metadata, in place: papermill's times,
     durations and absolute paths, each cell's execution timestamps, and the progress-bar widgets
-    (their state and outputs); the injected-parameters cell gets a fixed id. Parameters, outputs
-    and execution counts stay, so a rerun whose results are unchanged writes the same bytes."""
+    (their state and outputs); the injected-parameters cell gets a fixed id. In printed text
+    (warnings, tracebacks) the repository's own path becomes relative and a cell's temporary
+    file name becomes "<cell>". Parameters, outputs and execution counts stay, so a rerun whose
+    results are unchanged writes the same bytes."""
     nb = nbformat.read(str(path), as_version=4)
     for key in VOLATILE_PAPERMILL:
         nb.metadata.get("papermill", {}).pop(key, None)
@@ -343,7 +347,17 @@ def strip_volatile(path: str | Path) -> None:
             cell.metadata.get("papermill", {}).pop(key, None)
         if "outputs" in cell:
             cell.outputs = [o for o in cell.outputs if WIDGET_VIEW not in o.get("data", {})]
+            for out in cell.outputs:
+                if "text" in out:
+                    out.text = _relative_text(out.text)
+                if "traceback" in out:
+                    out.traceback = [_relative_text(line) for line in out.traceback]
     nbformat.write(nb, str(path))
+
+
+def _relative_text(text: str) -> str:
+    """Printed text without the repository's absolute path or a cell's temporary file name."""
+    return KERNEL_CELL_FILE.sub("<cell>", text.replace(f"{ROOT}{os.sep}", ""))
 
 
 def resolve_out_root(out_root: str | Path) -> Path:

@@ -14,6 +14,26 @@ ROOT = Path(__file__).resolve().parent.parent
 EXECUTED = sorted((ROOT / "notebooks" / "executed").rglob("*.ipynb"))
 
 
+def test_printed_paths_become_relative(tmp_path):
+    """A warning printed by the library names the file it came from: stored, it names it from
+    the repository's root, and a cell's temporary file is "<cell>"."""
+    nb = nbformat.v4.new_notebook()
+    text = (
+        f"{ROOT}/mavca/sweep.py:198: UserWarning: flying them again\n"
+        "/tmp/ipykernel_18372/3872659775.py:4: UserWarning: again\n"
+    )
+    cell = nbformat.v4.new_code_cell("x = 1")
+    cell.outputs = [nbformat.v4.new_output("stream", name="stderr", text=text)]
+    nb.cells = [cell]
+    path = tmp_path / "nb.ipynb"
+    nbformat.write(nb, str(path))
+    pipeline.strip_volatile(path)
+    out = nbformat.read(str(path), as_version=4).cells[0].outputs[0].text
+    assert out == (
+        "mavca/sweep.py:198: UserWarning: flying them again\n<cell>:4: UserWarning: again\n"
+    )
+
+
 def volatile_keys(nb: dict) -> list[str]:
     """Where a notebook still holds run-specific metadata (empty when clean)."""
     found = [f"metadata.papermill.{k}" for k in pipeline.VOLATILE_PAPERMILL
