@@ -6,7 +6,7 @@ operator's line the expert flies on average (the policy learns its route).
 
     python benchmarks/expert_check.py [--temperature T] [--rollouts switch|brake|track] [--reach R]
     (defaults: the cpu profile's; no reach: the plan covers the whole corridor) [--empty]
-    [--clearance-gain G] [--path-gain W] [--room-from-obstacles] [--figure PATH]
+    [--clearance-gain G] [--path-gain W] [--path-room R] [--room-from-obstacles] [--figure PATH]
 
 Room: the distance from each flown point's grid cell to the nearest cell within MAV radius +
 EXPERT_MARGIN of an obstacle (walls, floor and ceiling included), its median and 5th percentile
@@ -46,12 +46,15 @@ def fly(
     clearance_gain: float = EXPERT_CLEARANCE_GAIN,
     path_gain: float = 0.0,
     structure_clearance: bool = True,
+    path_room: float = 0.0,
 ) -> tuple[bool, float, np.ndarray]:
     """One noisy trial of the expert: (success, mean height above the operator's line [m]
     after the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert = Expert(temperature, rollouts, reach, clearance_gain, path_gain, structure_clearance)
+    expert = Expert(
+        temperature, rollouts, reach, clearance_gain, path_gain, structure_clearance, path_room
+    )
     done, height, path = False, [], []
     expert.reset(world)
     while not done:
@@ -106,6 +109,7 @@ def main() -> None:
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
     parser.add_argument("--clearance-gain", type=float, default=ws.expert_clearance_gain)
     parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
+    parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
     parser.add_argument(
         "--room-from-obstacles",
         action="store_true",
@@ -115,7 +119,7 @@ def main() -> None:
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
     t, rollouts, gain = args.temperature, args.rollouts, args.clearance_gain
-    extra = (args.path_gain, not args.room_from_obstacles)
+    extra = (args.path_gain, not args.room_from_obstacles, args.path_room)
     if args.figure:
         routes_figure(args.figure, t)
         return
@@ -148,7 +152,8 @@ def main() -> None:
         room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(
             f"expert (T = {t}, {rollouts}, reach {args.reach}, clearance gain {gain}, "
-            f"path gain {extra[0]}, room from {'all' if extra[1] else 'obstacles'}) "
+            f"path gain {extra[0]} where room >= {extra[2]} m, "
+            f"room from {'all' if extra[1] else 'obstacles'}) "
             f"at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
             f"on average {height:.2f} m above the operator's line; room beyond radius + margin "

@@ -96,6 +96,7 @@ def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
         ws.expert_clearance_gain,
         ws.expert_path_gain,
         ws.expert_structure_clearance,
+        ws.expert_path_room,
     )
     expert.reset(info["world"])
     rows, done = [], False

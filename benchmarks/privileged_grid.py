@@ -10,9 +10,9 @@ the cpu route with a perfect encoder.
 
 `--frames K` gives the actor the last K grids (the oldest repeated at an episode's start): does
 memory of what has left the view help? `--temperature` / `--rollouts` / `--reach` /
-`--clearance-gain` / `--path-gain` / `--room-from-obstacles` pick the expert (default: the cpu
-profile's). `--worlds N` flies the last round's actor on held_out_check.py's N further
-held-out corridors at each evaluation speed, one noisy trial each.
+`--clearance-gain` / `--path-gain` / `--path-room` / `--room-from-obstacles` pick the expert
+(default: the cpu profile's). `--worlds N` flies the last round's actor on held_out_check.py's N
+further held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
@@ -197,6 +197,7 @@ def main() -> None:
         "--clearance-gain", type=float, default=ws.expert_clearance_gain, help="the plan's"
     )
     parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
+    parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
     parser.add_argument(
         "--room-from-obstacles",
         action="store_true",
@@ -224,6 +225,7 @@ def main() -> None:
         args.clearance_gain,
         args.path_gain,
         not args.room_from_obstacles,
+        args.path_room,
     )
     common = (grid, frames, expert_args)
     x, y, episodes, wins = collect_parallel(args.demo_steps, 0, common)

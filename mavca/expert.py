@@ -36,6 +36,8 @@ then decides where to go, the path term keeps them from drifting up the shallow 
 nothing is near), and `structure_clearance=False` measures the plan's room from the placed
 obstacles only (the floor, walls and ceiling still block, but no longer push the plan up: the
 line runs 2 m above the floor, within the clearance threshold of its blocked cells).
+`path_room` > 0 counts the path term only at rollout points with at least that much room (a
+restoring pull in open space that leaves the choices near obstacles to the cost-to-go).
 The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
 velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
 expert can label any state the policy visits.
@@ -96,19 +98,18 @@ class Plan:
         xs, ys, zs = self.axes
         inflate = paper.MAV_RADIUS + EXPERT_MARGIN
         free = ~metrics.blocked_mask(world, self.axes, inflate)
-        clearance = ndimage.distance_transform_edt(free) * resolution
+        clearance = _distance_to_blocked(free, resolution)
         if structure_clearance:
             room = clearance
         else:  # room from placed obstacles only: the floor, walls and ceiling only block
-            room = ndimage.distance_transform_edt(
-                ~metrics.blocked_mask(obstacles(world), self.axes, inflate)
-            )
-            room *= resolution
+            placed = metrics.blocked_mask(obstacles(world), self.axes, inflate)
+            room = _distance_to_blocked(~placed, resolution)
         _, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
         penalty = np.maximum(0.0, 1.0 - room / EXPERT_CLEARANCE)
         cell = 1.0 + EXPERT_LAMBDA * np.hypot(gy, gz) + clearance_gain * penalty
         cell += EXPERT_SIDE_BIAS * (np.tanh(-gy) + np.tanh(-gz))  # near-ties: pass left, above
         self.free, self.clearance = free, clearance  # clearance: to the nearest blocked cell [m]
+        self.room = room  # what the clearance penalty measures (obstacles only, if so chosen)
         self.cost_to_go, self.move = _dynamic_programme(
             free, cell, xs, world.x_max, resolution, EXPERT_STRIDE
         )
@@ -140,6 +141,11 @@ class Plan:
         """Distance [m] from the cells of points (N, 3) to the nearest blocked cell (0 inside
         one): the room left beyond MAV radius + EXPERT_MARGIN."""
         return self.clearance[self._indices(pts)]
+
+    def room_at(self, pts: np.ndarray) -> np.ndarray:
+        """The room [m] the plan's clearance penalty sees at points (N, 3): `clearance_at`, or
+        with structure_clearance=False the distance to the nearest placed obstacle's cells."""
+        return self.room[self._indices(pts)]
 
     def cost_at(self, pts: np.ndarray) -> np.ndarray:
         """Cost-to-go of the cells of points (N, 3); blocked cells: the worst finite cost + 1."""
@@ -185,6 +191,14 @@ class Plan:
                 if 0 <= jj < ny and 0 <= kk < nz and self.cost_to_go[i, jj, kk] < best:
                     best, arg = self.cost_to_go[i, jj, kk], (i, jj, kk)
         return arg
+
+
+def _distance_to_blocked(free: np.ndarray, resolution: float) -> np.ndarray:
+    """Distance [m] from every cell to the nearest blocked one (inf where none is blocked: the
+    distance transform is undefined without a background)."""
+    if free.all():
+        return np.full(free.shape, np.inf)
+    return ndimage.distance_transform_edt(free) * resolution
 
 
 def _dynamic_programme(
@@ -239,6 +253,7 @@ class Expert:
         clearance_gain: float = EXPERT_CLEARANCE_GAIN,
         path_gain: float = 0.0,
         structure_clearance: bool = True,
+        path_room: float = 0.0,
     ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
@@ -246,9 +261,10 @@ class Expert:
         check_reach(reach)
         check_clearance_gain(clearance_gain)
         check_path_gain(path_gain)
+        check_path_room(path_room)
         self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
         self.clearance_gain, self.path_gain = float(clearance_gain), float(path_gain)
-        self.structure_clearance = bool(structure_clearance)
+        self.structure_clearance, self.path_room = bool(structure_clearance), float(path_room)
         self._plans: dict[tuple[int, int], Plan] = {}
         self.world: World | None = None
 
@@ -278,7 +294,9 @@ class Expert:
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world, float(info["position"][0]))
-        return expert_action(plan, info, self.temperature, self.rollouts, self.path_gain)
+        return expert_action(
+            plan, info, self.temperature, self.rollouts, self.path_gain, self.path_room
+        )
 
 
 def window(world: World, x: float, reach: float) -> World:
@@ -308,6 +326,12 @@ def check_clearance_gain(gain: float, name: str = "clearance_gain") -> None:
     """ValueError unless the plan's clearance gain is >= 0."""
     if not gain >= 0.0:
         raise ValueError(f"{name} must be >= 0, got {gain}")
+
+
+def check_path_room(room: float, name: str = "path_room") -> None:
+    """ValueError unless the room above which the path term acts is >= 0 [m]."""
+    if not room >= 0.0:
+        raise ValueError(f"{name} must be >= 0 [m] (0: everywhere), got {room}")
 
 
 def check_path_gain(gain: float, name: str = "path_gain") -> None:
@@ -381,6 +405,7 @@ def expert_action(
     temperature: float = EXPERT_TEMPERATURE,
     rollouts: str = "switch",
     path_gain: float = 0.0,
+    path_room: float = 0.0,
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
@@ -388,7 +413,8 @@ def expert_action(
     whether their rollouts (exact triple integrator) stay clear and by the cost-to-go where they
     end ("track": by their distance to the plan's path); temperature 0 takes the best one.
     `path_gain` adds, for "switch" and "brake", that weight [1/m^2] times the squared distance
-    of the rollouts to the plan's path to the score ("track" has EXPERT_TRACK_GAIN)."""
+    of the rollouts to the plan's path to the score ("track" has EXPERT_TRACK_GAIN), counted only
+    at rollout points with at least `path_room` metres of the plan's room (0: everywhere)."""
     check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
@@ -423,7 +449,8 @@ def expert_action(
             if to_path > 0.0:
                 off_y = q[:, 1] - np.interp(q[:, 0], path[:, 0], path[:, 1])
                 off_z = q[:, 2] - np.interp(q[:, 0], path[:, 0], path[:, 2])
-                penalty += to_path * (off_y**2 + off_z**2)
+                where = plan.room_at(q) >= path_room if path_room > 0.0 else 1.0
+                penalty += to_path * where * (off_y**2 + off_z**2)
     score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
     if rollouts != "track":
         score += plan.cost_at(pos)

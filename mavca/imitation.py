@@ -51,6 +51,7 @@ def collect(
     expert_clearance_gain: float = EXPERT_CLEARANCE_GAIN,
     expert_path_gain: float = 0.0,
     expert_structure_clearance: bool = True,
+    expert_path_room: float = 0.0,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -74,6 +75,7 @@ def collect(
         expert_clearance_gain,
         expert_path_gain,
         expert_structure_clearance,
+        expert_path_room,
     )
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
@@ -341,6 +343,7 @@ def collect_kwargs(prof: Profile) -> dict:
         expert_clearance_gain=ws.expert_clearance_gain,
         expert_path_gain=ws.expert_path_gain,
         expert_structure_clearance=ws.expert_structure_clearance,
+        expert_path_room=ws.expert_path_room,
     )
 
 

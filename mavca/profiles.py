@@ -26,7 +26,13 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import check_clearance_gain, check_path_gain, check_reach, check_rollouts
+from mavca.expert import (
+    check_clearance_gain,
+    check_path_gain,
+    check_path_room,
+    check_reach,
+    check_rollouts,
+)
 from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
 
 ENCODER_AUGMENTATIONS = ("flip", "jitter")  # mavca.pretrain.AUGMENTATIONS implements them
@@ -305,6 +311,8 @@ class WarmStartArgs(_Section):
     expert_path_gain: float
     """weight [1/m^2] of the rollouts' squared distance to the plan's path, added to the
     "switch" and "brake" candidates' scores (mavca.expert; 0: the cost-to-go alone)"""
+    expert_path_room: float
+    """the path term counts only where the plan's room is at least this [m] (0: everywhere)"""
     expert_structure_clearance: bool
     """whether the floor, walls and ceiling count in the plan's clearance penalty (false: only
     the placed obstacles do; the structure still blocks)"""
@@ -320,6 +328,7 @@ class WarmStartArgs(_Section):
         check_reach(self.expert_reach, "warm_start.expert_reach")
         check_clearance_gain(self.expert_clearance_gain, "warm_start.expert_clearance_gain")
         check_path_gain(self.expert_path_gain, "warm_start.expert_path_gain")
+        check_path_room(self.expert_path_room, "warm_start.expert_path_room")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:

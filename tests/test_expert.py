@@ -170,6 +170,35 @@ def test_path_gain_holds_the_line_where_the_cost_to_go_alone_climbs():
         Expert(path_gain=-1.0)
 
 
+def test_the_path_term_can_be_kept_to_open_space():
+    """With room from placed obstacles only, an empty corridor has room everywhere (inf: there
+    is nothing to measure it to), so a path term kept to where the room is >= 1.5 m gives the
+    same label as one counted everywhere; in the gap world the room is the distance to the
+    wall's blocked cells, which begin at x = 14.5 (within 0.6 m of its face at 14.8): 1.5 m at
+    x = 13 on the line, 9.5 m at x = 5."""
+    shell = tuple(scenes.corridor_shell(*scenes.EMPTY_MATERIALS))
+    world = World("open", shell, scenes.CORRIDOR_BOUNDS, X_MAX)
+    plan = Plan(world, clearance_gain=12.0, structure_clearance=False)
+    assert np.isinf(plan.room_at(np.array([[10.0, 0.0, -1.0]]))).all()
+    assert np.allclose(Plan(world).room_at(np.array([[5.0, 0.0, 0.0]])), 1.5)  # the floor
+    gap = Plan(_gap_world(4.0), structure_clearance=False)
+    assert np.allclose(gap.room_at(np.array([[13.0, 0.0, 0.0], [5.0, 0.0, 0.0]])), [1.5, 9.5])
+    info = {
+        "world": world,
+        "position": np.array([8.0, 0.5, 1.0]),
+        "velocity": np.array([2.0, 0.0, 0.3]),
+        "acceleration": np.zeros(3),
+        "v_d": np.array([2.0, 0.0, 0.0]),
+        "reference": np.array([8.0, 0.0, 0.0]),
+    }
+    kwargs = {"clearance_gain": 12.0, "path_gain": 0.3, "structure_clearance": False}
+    everywhere = Expert(**kwargs).act({}, info)
+    assert np.array_equal(Expert(path_room=1.5, **kwargs).act({}, info), everywhere)
+    assert not np.array_equal(Expert(**{**kwargs, "path_gain": 0.0}).act({}, info), everywhere)
+    with pytest.raises(ValueError, match="path_room must be >= 0"):
+        Expert(path_room=-1.0)
+
+
 def test_brake_rollouts_end_near_the_manoeuvre():
     """From lateral rest, every "brake" candidate ends its 4 s rollout within 7 m of its start
     laterally and slower than 1 m/s (peak 2.9 m/s), where holding full jerk for 4 s travels

@@ -35,6 +35,7 @@ WARM = {
     "expert_clearance_gain": 4.0,
     "expert_path_gain": 0.0,
     "expert_structure_clearance": True,
+    "expert_path_room": 0.0,
 }
 
 

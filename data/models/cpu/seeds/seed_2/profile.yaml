@@ -161,4 +161,5 @@ warm_start:
   expert_reach: null
   expert_clearance_gain: 12.0
   expert_path_gain: 0.0
+  expert_path_room: 0.0
   expert_structure_clearance: true
