@@ -29,33 +29,54 @@ import numpy as np
 
 from mavca import paper, profiles
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_CLEARANCE_GAIN, EXPERT_ROLLOUTS, Expert, Plan
+from mavca.expert import EXPERT_ROLLOUTS, Expert, Plan
 from mavca.worlds import World, make_world
 
 N_WORLDS, FIRST_SEED = 10, 10**6
 
 
+def add_expert_arguments(parser: argparse.ArgumentParser) -> None:
+    """The expert's options, defaulting to the cpu profile's (here and in privileged_grid.py)."""
+    ws = profiles.load_profile("cpu").warm_start
+    parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
+    parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
+    parser.add_argument(
+        "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
+    )
+    parser.add_argument(
+        "--clearance-gain", type=float, default=ws.expert_clearance_gain, help="the plan's"
+    )
+    parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
+    parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
+    parser.add_argument(
+        "--room-from-obstacles",
+        action="store_true",
+        default=not ws.expert_structure_clearance,
+        help="the floor, walls and ceiling do not count in the clearance penalty",
+    )
+
+
+def expert_arguments(args: argparse.Namespace) -> tuple:
+    """Expert(*these) from the options of `add_expert_arguments`."""
+    return (
+        args.temperature,
+        args.rollouts,
+        args.reach,
+        args.clearance_gain,
+        args.path_gain,
+        not args.room_from_obstacles,
+        args.path_room,
+    )
+
+
 def fly(
-    world: World,
-    v_d: float,
-    seed: int,
-    temperature: float,
-    rollouts: str,
-    reach: float | None,
-    settle: int = 0,
-    clearance_gain: float = EXPERT_CLEARANCE_GAIN,
-    path_gain: float = 0.0,
-    structure_clearance: bool = True,
-    path_room: float = 0.0,
+    world: World, v_d: float, seed: int, expert_args: tuple, settle: int = 0
 ) -> tuple[bool, float, np.ndarray]:
-    """One noisy trial of the expert: (success, mean height above the operator's line [m]
-    after the first `settle` steps, the positions flown (T, 3))."""
+    """One noisy trial of Expert(*expert_args): (success, mean height above the operator's line
+    [m] after the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert = Expert(
-        temperature, rollouts, reach, clearance_gain, path_gain, structure_clearance, path_room
-    )
-    done, height, path = False, [], []
+    expert, done, height, path = Expert(*expert_args), False, [], []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
@@ -84,7 +105,7 @@ def routes_figure(path: str, temperature: float) -> None:
         top.plot(plan[:, 0], plan[:, 1], "k:", lw=1.2, label="plan's path")
         side.plot(plan[:, 0], plan[:, 2], "k:", lw=1.2)
         for rollouts, color in (("switch", "tab:orange"), ("track", "tab:blue")):
-            ok, height, p = fly(w, 2.0, 0, temperature, rollouts, None)
+            ok, height, p = fly(w, 2.0, 0, (temperature, rollouts))
             label = f"{rollouts}: {'success' if ok else 'failed'}, {height:+.2f} m above the line"
             top.plot(p[:, 0], p[:, 1], color=color, lw=1.5, label=label)
             side.plot(p[:, 0], p[:, 2], color=color, lw=1.5)
@@ -100,35 +121,17 @@ def routes_figure(path: str, temperature: float) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ws = profiles.load_profile("cpu").warm_start
-    parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
-    parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
-    parser.add_argument(
-        "--reach", type=float, default=ws.expert_reach, help="plan only this far ahead"
-    )
+    add_expert_arguments(parser)
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
-    parser.add_argument("--clearance-gain", type=float, default=ws.expert_clearance_gain)
-    parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
-    parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
-    parser.add_argument(
-        "--room-from-obstacles",
-        action="store_true",
-        default=not ws.expert_structure_clearance,
-        help="the floor, walls and ceiling do not count in the clearance penalty",
-    )
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
-    t, rollouts, gain = args.temperature, args.rollouts, args.clearance_gain
-    extra = (args.path_gain, not args.room_from_obstacles, args.path_room)
+    expert_args = expert_arguments(args)
     if args.figure:
-        routes_figure(args.figure, t)
+        routes_figure(args.figure, args.temperature)
         return
     if args.empty:
         settle = int(20.0 * paper.F_S)
-        runs = [
-            fly(make_world("empty"), 2.0, k, t, rollouts, args.reach, settle, gain, *extra)
-            for k in range(10)
-        ]
+        runs = [fly(make_world("empty"), 2.0, k, expert_args, settle) for k in range(10)]
         print(
             f"expert in the empty corridor at 2.0 m/s: {sum(r[0] for r in runs)} / 10, "
             f"on average {np.mean([r[1] for r in runs]):+.2f} m above the line after 20 s"
@@ -145,15 +148,14 @@ def main() -> None:
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     plans = [Plan(w) for w in worlds]
     for v_d in paper.EVAL_SPEEDS:
-        runs = [
-            fly(w, v_d, k, t, rollouts, args.reach, 0, gain, *extra) for k, w in enumerate(worlds)
-        ]
+        runs = [fly(w, v_d, k, expert_args) for k, w in enumerate(worlds)]
         wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
         room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(
-            f"expert (T = {t}, {rollouts}, reach {args.reach}, clearance gain {gain}, "
-            f"path gain {extra[0]} where room >= {extra[2]} m, "
-            f"room from {'all' if extra[1] else 'obstacles'}) "
+            f"expert (T = {args.temperature}, {args.rollouts}, reach {args.reach}, "
+            f"clearance gain {args.clearance_gain}, "
+            f"path gain {args.path_gain} where room >= {args.path_room} m, "
+            f"room from {'obstacles' if args.room_from_obstacles else 'all'}) "
             f"at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
             f"on average {height:.2f} m above the operator's line; room beyond radius + margin "

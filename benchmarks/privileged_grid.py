@@ -31,11 +31,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch as th
+from expert_check import add_expert_arguments, expert_arguments  # benchmarks/, beside this
 from held_out_check import FIRST_SEED as FURTHER_SEED  # benchmarks/, beside this script
 
 from mavca import paper
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_ROLLOUTS, Expert
+from mavca.expert import Expert
 from mavca.pretrain import depth_targets
 from mavca.profiles import load_profile
 from mavca.worlds import make_world
@@ -190,20 +191,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--frames", type=int, default=1, help="grids the actor sees")
     ws = CPU.warm_start
-    parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
-    parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
-    parser.add_argument("--reach", type=float, default=ws.expert_reach)
-    parser.add_argument(
-        "--clearance-gain", type=float, default=ws.expert_clearance_gain, help="the plan's"
-    )
-    parser.add_argument("--path-gain", type=float, default=ws.expert_path_gain)
-    parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
-    parser.add_argument(
-        "--room-from-obstacles",
-        action="store_true",
-        default=not ws.expert_structure_clearance,
-        help="the floor, walls and ceiling do not count in the clearance penalty",
-    )
+    add_expert_arguments(parser)
     parser.add_argument("--worlds", type=int, default=0, help="further held-out corridors")
     parser.add_argument("--demo-steps", type=int, default=ws.demo_steps)
     parser.add_argument("--dagger-steps", type=int, default=ws.dagger_steps)
@@ -218,16 +206,7 @@ def main() -> None:
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     grid, frames, t0 = tuple(args.grid), args.frames, time.time()
-    expert_args = (
-        args.temperature,
-        args.rollouts,
-        args.reach,
-        args.clearance_gain,
-        args.path_gain,
-        not args.room_from_obstacles,
-        args.path_room,
-    )
-    common = (grid, frames, expert_args)
+    common = (grid, frames, expert_arguments(args))
     x, y, episodes, wins = collect_parallel(args.demo_steps, 0, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None

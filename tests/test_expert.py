@@ -36,6 +36,19 @@ def test_plan_goes_through_the_gap_and_back_to_the_line():
     assert np.isinf(plan.cost_to_go[plan.index(np.array([15.0, 0.0, 0.0]))])  # the wall
 
 
+def _state(world: World, position, velocity) -> dict:
+    """The info an expert reads at one step: at rest in acceleration, at 2 m/s along x, the
+    reference abreast of the MAV on the line."""
+    return {
+        "world": world,
+        "position": np.array(position, float),
+        "velocity": np.array(velocity, float),
+        "acceleration": np.zeros(3),
+        "v_d": np.array([2.0, 0.0, 0.0]),
+        "reference": np.array([position[0], 0.0, 0.0]),
+    }
+
+
 def _fly(
     world: World, v_d: float, seed: int, rollouts: str = "switch", reach=None, **kwargs
 ) -> dict:
@@ -74,15 +87,7 @@ def test_expert_needs_the_world():
 def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_gap():
     from mavca.expert import EXPERT_LEVELS
 
-    world = _gap_world(-4.0)
-    info = {
-        "world": world,
-        "position": np.array([4.0, 0.0, 0.0]),
-        "velocity": np.array([2.0, 0.0, 0.0]),
-        "acceleration": np.zeros(3),
-        "v_d": np.array([2.0, 0.0, 0.0]),
-        "reference": np.array([4.0, 0.0, 0.0]),
-    }
+    info = _state(_gap_world(-4.0), [4.0, 0.0, 0.0], [2.0, 0.0, 0.0])
     for rollouts in ("switch", "brake", "track"):
         argmin = Expert(temperature=0.0, rollouts=rollouts).act({}, info)
         assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
@@ -183,14 +188,7 @@ def test_the_path_term_can_be_kept_to_open_space():
     assert np.allclose(Plan(world).room_at(np.array([[5.0, 0.0, 0.0]])), 1.5)  # the floor
     gap = Plan(_gap_world(4.0), structure_clearance=False)
     assert np.allclose(gap.room_at(np.array([[13.0, 0.0, 0.0], [5.0, 0.0, 0.0]])), [1.5, 9.5])
-    info = {
-        "world": world,
-        "position": np.array([8.0, 0.5, 1.0]),
-        "velocity": np.array([2.0, 0.0, 0.3]),
-        "acceleration": np.zeros(3),
-        "v_d": np.array([2.0, 0.0, 0.0]),
-        "reference": np.array([8.0, 0.0, 0.0]),
-    }
+    info = _state(world, [8.0, 0.5, 1.0], [2.0, 0.0, 0.3])
     kwargs = {"clearance_gain": 12.0, "path_gain": 0.3, "structure_clearance": False}
     everywhere = Expert(**kwargs).act({}, info)
     assert np.array_equal(Expert(path_room=1.5, **kwargs).act({}, info), everywhere)
