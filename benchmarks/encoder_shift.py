@@ -1,8 +1,8 @@
 """How well a policy's frozen encoder sees on the frames the policy itself flies into.
 
-The encoder is fitted on the expert's demonstrations. Here both the expert (softmin T of the
-cpu profile) and the policy fly `--worlds` held-out corridors of `held_out_check.py` at 2 m/s,
-one noisy trial each; on every frame the encoder's predicted proximity grid is compared with
+The encoder is fitted on the expert's demonstrations. Here both the expert (the cpu profile's
+warm-start settings) and the policy fly `--worlds` held-out corridors of `held_out_check.py` at
+2 m/s, one noisy trial each; on every frame the encoder's predicted proximity grid is compared with
 the true one (`pretrain.depth_targets` of the ground-truth depth): R^2 over all frames (1 - MSE
 / the per-cell variance, as `pretrain.fit_depth_encoder` reports it), and the MSE and the
 largest proximity of the grid (true, predicted) over the last 2 s before each collision.
@@ -23,7 +23,6 @@ from held_out_check import FIRST_SEED  # benchmarks/held_out_check.py, beside th
 
 from mavca.envs import TeleopEnv
 from mavca.evaluation import load_policy, policy_image_size
-from mavca.expert import Expert
 from mavca.policy import to_nchw
 from mavca.pretrain import depth_targets
 from mavca.profiles import load_profile
@@ -43,7 +42,7 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
     th.set_num_threads(1)
     th.manual_seed(k)
     model, prof = load_policy(path), load_profile("cpu")
-    pre, expert = prof.pretrain, Expert(prof.warm_start.expert_temperature)
+    pre, expert = prof.pretrain, prof.warm_start.expert()
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
     env = TeleopEnv(world=world, v_d=2.0, image_size=policy_image_size(model), with_depth=True)
     obs, info = env.reset(seed=k)

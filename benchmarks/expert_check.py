@@ -70,13 +70,13 @@ def expert_arguments(args: argparse.Namespace) -> tuple:
 
 
 def fly(
-    world: World, v_d: float, seed: int, expert_args: tuple, settle: int = 0
+    world: World, v_d: float, seed: int, expert: Expert, settle: int = 0
 ) -> tuple[bool, float, np.ndarray]:
-    """One noisy trial of Expert(*expert_args): (success, mean height above the operator's line
-    [m] after the first `settle` steps, the positions flown (T, 3))."""
+    """One noisy trial of `expert`: (success, mean height above the operator's line [m] after
+    the first `settle` steps, the positions flown (T, 3))."""
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)  # the expert ignores the image
     obs, info = env.reset(seed=seed)
-    expert, done, height, path = Expert(*expert_args), False, [], []
+    done, height, path = False, [], []
     expert.reset(world)
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
@@ -105,7 +105,7 @@ def routes_figure(path: str, temperature: float) -> None:
         top.plot(plan[:, 0], plan[:, 1], "k:", lw=1.2, label="plan's path")
         side.plot(plan[:, 0], plan[:, 2], "k:", lw=1.2)
         for rollouts, color in (("switch", "tab:orange"), ("track", "tab:blue")):
-            ok, height, p = fly(w, 2.0, 0, (temperature, rollouts))
+            ok, height, p = fly(w, 2.0, 0, Expert(temperature, rollouts))
             label = f"{rollouts}: {'success' if ok else 'failed'}, {height:+.2f} m above the line"
             top.plot(p[:, 0], p[:, 1], color=color, lw=1.5, label=label)
             side.plot(p[:, 0], p[:, 2], color=color, lw=1.5)
@@ -125,13 +125,13 @@ def main() -> None:
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
-    expert_args = expert_arguments(args)
+    expert = Expert(*expert_arguments(args))
     if args.figure:
         routes_figure(args.figure, args.temperature)
         return
     if args.empty:
         settle = int(20.0 * paper.F_S)
-        runs = [fly(make_world("empty"), 2.0, k, expert_args, settle) for k in range(10)]
+        runs = [fly(make_world("empty"), 2.0, k, expert, settle) for k in range(10)]
         print(
             f"expert in the empty corridor at 2.0 m/s: {sum(r[0] for r in runs)} / 10, "
             f"on average {np.mean([r[1] for r in runs]):+.2f} m above the line after 20 s"
@@ -148,7 +148,7 @@ def main() -> None:
     worlds = [make_world("train", np.random.default_rng(FIRST_SEED + k)) for k in range(N_WORLDS)]
     plans = [Plan(w) for w in worlds]
     for v_d in paper.EVAL_SPEEDS:
-        runs = [fly(w, v_d, k, expert_args) for k, w in enumerate(worlds)]
+        runs = [fly(w, v_d, k, expert) for k, w in enumerate(worlds)]
         wins, height = sum(r[0] for r in runs), np.mean([r[1] for r in runs])
         room = [plan.clearance_at(r[2]) for plan, r in zip(plans, runs, strict=True)]
         print(

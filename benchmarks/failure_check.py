@@ -81,23 +81,13 @@ def trial(args: tuple[str, int, float]) -> dict | None:
 
 def replay(path: str, k: int, v_d: float, last: int) -> list[str]:
     """Lines describing the last `last` steps of trial k: position, policy action, expert label."""
-    from mavca.expert import Expert
     from mavca.profiles import load_profile
 
     model = load_policy(path)
     world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
     env = TeleopEnv(v_d=v_d, image_size=policy_image_size(model), world=world)
     obs, info = env.reset(seed=k)
-    ws = load_profile("cpu").warm_start
-    expert = Expert(
-        ws.expert_temperature,
-        ws.expert_rollouts,
-        ws.expert_reach,
-        ws.expert_clearance_gain,
-        ws.expert_path_gain,
-        ws.expert_structure_clearance,
-        ws.expert_path_room,
-    )
+    expert = load_profile("cpu").warm_start.expert()
     expert.reset(info["world"])
     rows, done = [], False
     while not done:

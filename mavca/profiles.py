@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 import yaml
 
 from mavca.expert import (
+    Expert,
     check_clearance_gain,
     check_path_gain,
     check_path_room,
@@ -316,6 +317,18 @@ class WarmStartArgs(_Section):
     expert_structure_clearance: bool
     """whether the floor, walls and ceiling count in the plan's clearance penalty (false: only
     the placed obstacles do; the structure still blocks)"""
+
+    def expert(self) -> Expert:
+        """The privileged expert these settings describe (as the warm start flies it)."""
+        return Expert(
+            temperature=self.expert_temperature,
+            rollouts=self.expert_rollouts,
+            reach=self.expert_reach,
+            clearance_gain=self.expert_clearance_gain,
+            path_gain=self.expert_path_gain,
+            structure_clearance=self.expert_structure_clearance,
+            path_room=self.expert_path_room,
+        )
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):

@@ -159,3 +159,26 @@ def test_gym_kwargs_of_the_env_section():
         "eval_noise": True,
         "with_depth": True,
     }
+
+
+def test_warm_start_expert_carries_every_expert_setting():
+    changes = {
+        "expert_temperature": 3.0,
+        "expert_rollouts": "brake",
+        "expert_reach": 12.0,
+        "expert_clearance_gain": 8.0,
+        "expert_path_gain": 0.3,
+        "expert_structure_clearance": False,
+        "expert_path_room": 1.5,
+    }
+    expert = P.with_changes("cpu", warm_start=changes).warm_start.expert()
+    got = (
+        expert.temperature,
+        expert.rollouts,
+        expert.reach,
+        expert.clearance_gain,
+        expert.path_gain,
+        expert.structure_clearance,
+        expert.path_room,
+    )
+    assert got == tuple(changes.values())
