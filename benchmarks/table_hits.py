@@ -6,10 +6,12 @@ MAV's offset from the operator's line at contact, summarised per method and scen
 diagnosis of the test scenarios, never used to choose a policy or a setting.
 
     python benchmarks/table_hits.py [--profile cpu] [--speeds 2.0] [--expert]
+    python benchmarks/table_hits.py --figure figures/cpu/tu_hits.png [--scenario TU2]
 
 `--expert` also flies the privileged expert (the profile's warm-start settings; it sees the
 world, the policy does not) on each scenario, three noisy trials at each speed: does a pilot
-that knows the layout get through?
+that knows the layout get through? `--figure PATH` draws, instead, both methods' ten trials
+of one scenario at the first speed (Fig. 5's views) with one flight of that expert on top.
 """
 
 from __future__ import annotations
@@ -50,12 +52,32 @@ def hits(profile: str, speeds: list[float]) -> dict[tuple[str, str, float], list
     return found
 
 
+def hits_figure(path: str, profile: str, scenario: str, v_d: float) -> None:
+    """Both methods' trials of `scenario` at `v_d`, and the expert's flight of trial seed 0."""
+    from mavca.figures import save, trajectories
+
+    fig = trajectories(f"data/results/{profile}", scenario, v_d, seeds=range(10))
+    expert = profiles.load_profile(profile).warm_start.expert()
+    ok, _, p = fly(make_world(scenario), v_d, 0, expert)
+    top, side = fig.axes
+    label = f"privileged expert ({'success' if ok else 'failed'})"
+    top.plot(p[:, 0], p[:, 1], "k:", lw=1.8, label=label)
+    side.plot(p[:, 0], p[:, 2], "k:", lw=1.8)
+    top.legend(loc="upper right", fontsize=8)
+    print(f"saved {save(fig, path)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profile", default="cpu", choices=profiles.PROFILE_NAMES)
     parser.add_argument("--speeds", type=float, nargs="+", default=[2.0])
     parser.add_argument("--expert", action="store_true", help="also fly the privileged expert")
+    parser.add_argument("--figure", default=None, help="draw one scenario's trials here")
+    parser.add_argument("--scenario", default="TU2", choices=SCENARIOS)
     args = parser.parse_args()
+    if args.figure:
+        hits_figure(args.figure, args.profile, args.scenario, args.speeds[0])
+        return
     for key, rows in sorted(hits(args.profile, args.speeds).items()):
         method, scenario, v_d = key
         objects = Counter(r["object"] for r in rows).most_common()
