@@ -136,7 +136,7 @@ def main() -> None:
             f"expert in the empty corridor at 2.0 m/s: {sum(r[0] for r in runs)} / 10, "
             f"on average {np.mean([r[1] for r in runs]):+.2f} m above the line after 20 s"
         )
-        plan = Plan(make_world("empty"))
+        plan = expert.plan(make_world("empty"))
         heights = (-0.5, 0.0, 0.5)
         cost = plan.cost_at(np.array([[50.0, 0.0, z] for z in heights]))
         print(
