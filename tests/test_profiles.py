@@ -118,8 +118,8 @@ def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expe
     with pytest.raises(ValueError, match=r"expert_path_room must be >= 0"):
         P.with_changes("cpu", warm_start={"expert_path_room": -1.0})
     shipped = collect_kwargs(P.load_profile("cpu"))
-    assert shipped["expert_path_gain"] == 0.0 and shipped["expert_structure_clearance"] is True
-    assert shipped["expert_path_room"] == 0.0
+    assert shipped["expert_path_gain"] == 0.1 and shipped["expert_structure_clearance"] is True
+    assert shipped["expert_path_room"] == 1.5
     prof = P.with_changes(
         "cpu", warm_start={"expert_path_gain": 0.3, "expert_structure_clearance": False}
     )

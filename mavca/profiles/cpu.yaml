@@ -85,8 +85,8 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
   expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
   expert_clearance_gain: 12.0   # weight of the plan's clearance penalty (more: more room kept)
-  expert_path_gain: 0.0         # [1/m^2] weight of the distance to the plan's path (switch, brake)
-  expert_path_room: 0.0         # [m] the path term counts only where the room is at least this (0: everywhere)
+  expert_path_gain: 0.1         # [1/m^2] weight of the distance to the plan's path (switch, brake)
+  expert_path_room: 1.5         # [m] the path term counts only where the room is at least this (0: everywhere)
   expert_structure_clearance: true  # floor, walls, ceiling count in the clearance penalty
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.

@@ -160,6 +160,6 @@ warm_start:
   expert_rollouts: switch
   expert_reach: null
   expert_clearance_gain: 12.0
-  expert_path_gain: 0.0
-  expert_path_room: 0.0
+  expert_path_gain: 0.1
+  expert_path_room: 1.5
   expert_structure_clearance: true
