@@ -6,6 +6,9 @@
   of APF-CATF over noisy trials, at each requested speed.
 
     python benchmarks/policy_check.py --policy data/models/cpu/policy.zip [--trials 10]
+        [--speeds 2.0] [--methods sac apf] [--probes [NAME ...]] [--skip-empty | --skip-probes]
+
+`--probes` alone, or left out, flies every probe; `--probes slalom forest` only those.
 """
 
 from __future__ import annotations
@@ -49,10 +52,12 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
     parser.add_argument("--methods", nargs="+", default=["sac", "apf"])
-    parser.add_argument("--probes", nargs="*", default=list(PROBES))
+    parser.add_argument("--probes", nargs="*", choices=PROBES, default=list(PROBES))
     parser.add_argument("--skip-empty", action="store_true")
+    parser.add_argument("--skip-probes", action="store_true")
     parser.add_argument("--json", default=None, help="also write the numbers to this file")
     args = parser.parse_args()
+    probes = [] if args.skip_probes else (args.probes or list(PROBES))
     model = load_policy(args.policy)
     out: dict = {}
     t0 = time.time()
@@ -73,7 +78,7 @@ def main() -> None:
             f"(per trial {np.round(after, 2).tolist()}; mean |e_y| {side:.2f} m, "
             f"mean e_z {up:+.2f} m), {time.time() - t0:.0f} s"
         )
-    for name in args.probes:
+    for name in probes:
         world = probe_world(name)
         for method in args.methods:
             for v in args.speeds:
