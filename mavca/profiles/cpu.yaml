@@ -67,7 +67,7 @@ pretrain:
   seed: 0
 
 warm_start:                     # mavca.imitation (the expert is never deployed)
-  demo_steps: 30000             # perturbed expert flights: encoder frames and the first fit
+  demo_steps: 60000             # perturbed expert flights: encoder frames and the first fit
   dagger_rounds: 5
   dagger_steps: 15000           # per round, flown by the actor (or the expert, p = beta)
   beta: 0.2

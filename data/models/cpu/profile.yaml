@@ -1,5 +1,5 @@
 name: cpu
-seed: 0
+seed: 1
 total_steps: 15000
 torch_threads: 1
 device: cpu
@@ -138,7 +138,7 @@ pipeline:
     - 0
     - 1
 warm_start:
-  demo_steps: 30000
+  demo_steps: 60000
   dagger_rounds: 5
   dagger_steps: 15000
   beta: 0.2

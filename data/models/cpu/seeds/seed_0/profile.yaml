@@ -138,7 +138,7 @@ pipeline:
     - 0
     - 1
 warm_start:
-  demo_steps: 30000
+  demo_steps: 60000
   dagger_rounds: 5
   dagger_steps: 15000
   beta: 0.2
