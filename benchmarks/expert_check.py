@@ -56,16 +56,16 @@ def add_expert_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def expert_arguments(args: argparse.Namespace) -> tuple:
-    """Expert(*these) from the options of `add_expert_arguments`."""
-    return (
-        args.temperature,
-        args.rollouts,
-        args.reach,
-        args.clearance_gain,
-        args.path_gain,
-        not args.room_from_obstacles,
-        args.path_room,
+def expert_arguments(args: argparse.Namespace) -> dict:
+    """Expert(**these) from the options of `add_expert_arguments`."""
+    return dict(
+        temperature=args.temperature,
+        rollouts=args.rollouts,
+        reach=args.reach,
+        clearance_gain=args.clearance_gain,
+        path_gain=args.path_gain,
+        structure_clearance=not args.room_from_obstacles,
+        path_room=args.path_room,
     )
 
 
@@ -125,7 +125,7 @@ def main() -> None:
     parser.add_argument("--empty", action="store_true", help="the empty corridor at 2 m/s")
     parser.add_argument("--figure", default=None, help="draw switch and track flights here")
     args = parser.parse_args()
-    expert = Expert(*expert_arguments(args))
+    expert = Expert(**expert_arguments(args))
     if args.figure:
         routes_figure(args.figure, args.temperature)
         return

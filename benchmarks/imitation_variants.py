@@ -76,12 +76,11 @@ def dagger_rounds(  # noqa: PLR0913
     seeds: tuple[int, int],
     workers: int,
     out: Path,
-    expert: dict | None = None,
 ) -> None:
-    """`rounds` DAgger rounds (warm_start's dagger_steps each) from the model's actor, the
-    expert as the profile's but for `expert` (collect's expert_* arguments); feats and acts
-    grow in place. Round r flies with seed seeds[0] + r and fits with seed seeds[1] + r."""
-    ws, common = prof.warm_start, collect_kwargs(prof) | (expert or {})
+    """`rounds` DAgger rounds (warm_start's dagger_steps each) from the model's actor, labelled
+    by the profile's expert; feats and acts grow in place. Round r flies with seed
+    seeds[0] + r and fits with seed seeds[1] + r."""
+    ws, common = prof.warm_start, collect_kwargs(prof)
     actor, t0 = Actor(model.policy.actor), time.time()
     for r in range(rounds):
         actor_path = out.with_suffix(".actor.pt")
@@ -140,23 +139,25 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
     prof = load_profile("cpu")
-    if args.epochs and args.variant == "expert":
-        prof = with_changes(prof, warm_start={"bc_epochs": args.epochs})
+    if args.variant == "expert":
+        changes = {
+            "expert_temperature": args.temperature,
+            "expert_rollouts": args.rollouts,
+            "expert_reach": args.reach,
+        }
+        if args.epochs:
+            changes["bc_epochs"] = args.epochs
+        prof = with_changes(prof, warm_start=changes)
     ws = prof.warm_start
     with np.load(args.run / "transitions.npz") as z:
         feats, acts = [z["obs"]], [z["label"]]
 
     if args.variant == "more-dagger":
         model = SAC.load(args.run / "warm_model.zip", device="cpu")
-        dagger = (args.rounds, args.beta, (args.seed + 100, args.seed + 50), None)
+        dagger = (args.rounds, args.beta, (args.seed + 100, args.seed + 50))
     elif args.variant == "expert":
         encoder = load_depth_encoder(args.run / "encoder.pt")
-        expert = {
-            "expert_temperature": args.temperature,
-            "expert_rollouts": args.rollouts,
-            "expert_reach": args.reach,
-        }
-        demos = collect_demonstrations(prof, ws.demo_steps, args.workers, args.seed, **expert)
+        demos = collect_demonstrations(prof, ws.demo_steps, args.workers, args.seed)
         print(f"demos: {demos['stats'][0]} episodes, {demos['stats'][1]} successes", flush=True)
         feats = [encode_batch(encoder, demos["image"], demos["state"])]
         acts = [demos["action"]]
@@ -171,7 +172,7 @@ def main() -> None:
             ws.bc_learning_rate,
             seed=args.seed,
         )
-        dagger = (ws.dagger_rounds, ws.beta, (args.seed + 1, args.seed + 1), expert)
+        dagger = (ws.dagger_rounds, ws.beta, (args.seed + 1, args.seed + 1))
     else:
         model = feature_model(prof, feats[0].shape[1], args.seed)
         actor = Actor(model.policy.actor)
@@ -192,7 +193,7 @@ def main() -> None:
             print(f"MSE on the labels {th.nn.functional.mse_loss(actor(x), y).item():.4f}")
         dagger = None
     if dagger is not None:
-        rounds, beta, seeds, expert = dagger
+        rounds, beta, seeds = dagger
         dagger_rounds(
             model,
             args.run,
@@ -204,7 +205,6 @@ def main() -> None:
             seeds,
             args.workers,
             args.out,
-            expert=expert,
         )
     export(model, args.run, prof, args.out)
     print(f"wrote {args.out}")

@@ -85,7 +85,7 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     perturbed like the profile's demonstrations) when no actor is given, else with p = beta."""
     seed, n, grid, frames, expert_args, actor_state, beta = args
     th.set_num_threads(1)
-    rng, expert = np.random.default_rng(seed), Expert(*expert_args)
+    rng, expert = np.random.default_rng(seed), Expert(**expert_args)
     actor = None
     if actor_state is not None:
         actor = actor_from_state(actor_state)

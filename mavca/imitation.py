@@ -29,7 +29,7 @@ import torch as th
 from gymnasium import spaces
 
 from mavca.envs import TeleopEnv
-from mavca.expert import EXPERT_CLEARANCE_GAIN, EXPERT_TEMPERATURE, Expert
+from mavca.expert import Expert
 from mavca.profiles import Profile, load_profile
 
 
@@ -45,13 +45,7 @@ def collect(
     actor_path: str | None = None,
     encoder_path: str | None = None,
     beta: float = 1.0,
-    expert_temperature: float = EXPERT_TEMPERATURE,
-    expert_rollouts: str = "switch",
-    expert_reach: float | None = None,
-    expert_clearance_gain: float = EXPERT_CLEARANCE_GAIN,
-    expert_path_gain: float = 0.0,
-    expert_structure_clearance: bool = True,
-    expert_path_room: float = 0.0,
+    expert: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -59,6 +53,8 @@ def collect(
     each episode is flown by the expert with probability beta, else by the actor on the
     encoder's features (then only features are kept). v_d ~ U(speeds) per episode. Every step
     is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC.
+    `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
+    defaults).
     """
     from mavca.policy import load_depth_encoder
     from mavca.pretrain import depth_targets
@@ -68,15 +64,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = Expert(
-        expert_temperature,
-        expert_rollouts,
-        expert_reach,
-        expert_clearance_gain,
-        expert_path_gain,
-        expert_structure_clearance,
-        expert_path_room,
-    )
+    expert = Expert(**(expert or {}))
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     out: dict[str, list] = {
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
@@ -337,13 +325,7 @@ def collect_kwargs(prof: Profile) -> dict:
         grid=tuple(pre.grid),
         depth_max=pre.depth_max,
         speeds=tuple(ws.speeds),
-        expert_temperature=ws.expert_temperature,
-        expert_rollouts=ws.expert_rollouts,
-        expert_reach=ws.expert_reach,
-        expert_clearance_gain=ws.expert_clearance_gain,
-        expert_path_gain=ws.expert_path_gain,
-        expert_structure_clearance=ws.expert_structure_clearance,
-        expert_path_room=ws.expert_path_room,
+        expert=ws.expert_settings(),
     )
 
 

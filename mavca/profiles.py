@@ -318,9 +318,10 @@ class WarmStartArgs(_Section):
     """whether the floor, walls and ceiling count in the plan's clearance penalty (false: only
     the placed obstacles do; the structure still blocks)"""
 
-    def expert(self) -> Expert:
-        """The privileged expert these settings describe (as the warm start flies it)."""
-        return Expert(
+    def expert_settings(self) -> dict:
+        """`Expert`'s keyword arguments from the `expert_*` keys: the one place they are
+        mapped (a plain dict, so that warm-start workers can be sent it)."""
+        return dict(
             temperature=self.expert_temperature,
             rollouts=self.expert_rollouts,
             reach=self.expert_reach,
@@ -329,6 +330,10 @@ class WarmStartArgs(_Section):
             structure_clearance=self.expert_structure_clearance,
             path_room=self.expert_path_room,
         )
+
+    def expert(self) -> Expert:
+        """The privileged expert these settings describe (as the warm start flies it)."""
+        return Expert(**self.expert_settings())
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):

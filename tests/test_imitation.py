@@ -60,6 +60,15 @@ def test_collect_labels_every_step_with_the_expert_and_keeps_transitions():
     assert np.allclose(data["next_state"][:-1], data["state"][1:])  # one episode, in order
 
 
+def test_collect_flies_the_expert_it_is_given():
+    with pytest.raises(ValueError, match="rollouts"):
+        imitation.collect(0, 5, (36, 64), (4, 8), 20.0, (2.0, 2.0), expert={"rollouts": "coast"})
+    kwargs = dict(speeds=(2.0, 2.0), noise_std=(0.0, 0.0))
+    argmin = imitation.collect(0, 5, (9, 16), (4, 8), 20.0, expert={"temperature": 0.0}, **kwargs)
+    softmin = imitation.collect(0, 5, (9, 16), (4, 8), 20.0, expert={"temperature": 6.0}, **kwargs)
+    assert not np.allclose(argmin["action"], softmin["action"])
+
+
 def test_fit_actor_reduces_the_imitation_error():
     model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [32, 32]}, buffer_size=1)
     actor = imitation.Actor(model.policy.actor)

@@ -105,9 +105,9 @@ def test_expert_clearance_gain_is_checked_and_reaches_the_expert():
 
     with pytest.raises(ValueError, match=r"expert_clearance_gain must be >= 0"):
         P.with_changes("cpu", warm_start={"expert_clearance_gain": -1.0})
-    assert collect_kwargs(P.load_profile("cpu"))["expert_clearance_gain"] == 12.0
+    assert collect_kwargs(P.load_profile("cpu"))["expert"]["clearance_gain"] == 12.0
     prof = P.with_changes("cpu", warm_start={"expert_clearance_gain": 4.0})
-    assert collect_kwargs(prof)["expert_clearance_gain"] == 4.0
+    assert collect_kwargs(prof)["expert"]["clearance_gain"] == 4.0
 
 
 def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expert():
@@ -117,22 +117,22 @@ def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expe
         P.with_changes("cpu", warm_start={"expert_path_gain": -0.1})
     with pytest.raises(ValueError, match=r"expert_path_room must be >= 0"):
         P.with_changes("cpu", warm_start={"expert_path_room": -1.0})
-    shipped = collect_kwargs(P.load_profile("cpu"))
-    assert shipped["expert_path_gain"] == 0.1 and shipped["expert_structure_clearance"] is True
-    assert shipped["expert_path_room"] == 1.5
+    shipped = collect_kwargs(P.load_profile("cpu"))["expert"]
+    assert shipped["path_gain"] == 0.1 and shipped["structure_clearance"] is True
+    assert shipped["path_room"] == 1.5
     prof = P.with_changes(
         "cpu", warm_start={"expert_path_gain": 0.3, "expert_structure_clearance": False}
     )
-    kwargs = collect_kwargs(prof)
-    assert kwargs["expert_path_gain"] == 0.3 and kwargs["expert_structure_clearance"] is False
+    kwargs = collect_kwargs(prof)["expert"]
+    assert kwargs["path_gain"] == 0.3 and kwargs["structure_clearance"] is False
 
 
 def test_expert_reach_reaches_the_expert():
     from mavca.imitation import collect_kwargs
 
-    assert collect_kwargs(P.load_profile("cpu"))["expert_reach"] is None
+    assert collect_kwargs(P.load_profile("cpu"))["expert"]["reach"] is None
     prof = P.with_changes("cpu", warm_start={"expert_reach": 20})
-    assert collect_kwargs(prof)["expert_reach"] == 20.0
+    assert collect_kwargs(prof)["expert"]["reach"] == 20.0
 
 
 def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
