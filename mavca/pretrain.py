@@ -169,7 +169,7 @@ def fit_depth_encoder(
             xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
             if augment is not None:
                 xb, yb = augment(xb, yb, generator)
-            loss = th.nn.functional.mse_loss(encoder(xb), yb)
+            loss = _fit_loss(encoder(xb), yb, pre.near_weight)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -206,6 +206,13 @@ def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: boo
         save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
+
+
+def _fit_loss(pred: th.Tensor, target: th.Tensor, near_weight: float) -> th.Tensor:
+    """MSE, each cell weighted by 1 + near_weight * its true proximity (near obstacles)."""
+    if near_weight == 0.0:
+        return th.nn.functional.mse_loss(pred, target)
+    return ((1.0 + near_weight * target) * (pred - target) ** 2).mean()
 
 
 def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:

@@ -243,6 +243,9 @@ class PretrainArgs(_Section):
     augment: tuple[str, ...]
     """minibatch augmentations of the fit, applied in this order: "flip" (mirror frame and
     grid left-right), "jitter" (brightness and colour gains); [] for none"""
+    near_weight: float
+    """the fit weighs each cell's squared error by 1 + near_weight * its true proximity, so
+    that near obstacles count more (0: plain MSE); validation stays plain MSE"""
     val_fraction: float
     """share of frames (the last ones flown) held out to validate"""
     seed: int
@@ -261,6 +264,8 @@ class PretrainArgs(_Section):
             )
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"pretrain.val_fraction must be in (0, 1), got {self.val_fraction}")
+        if not self.near_weight >= 0.0:
+            raise ValueError(f"pretrain.near_weight must be >= 0, got {self.near_weight}")
 
 
 @dataclass(frozen=True)

@@ -202,6 +202,17 @@ def test_fit_depth_encoder_augments_training_batches_only(monkeypatch):
     assert not seen
 
 
+def test_near_weight_weighs_near_cells_and_zero_is_plain_mse():
+    pred = th.tensor([[0.0, 0.0]])
+    target = th.tensor([[1.0, 0.0]])  # one near cell, one far; both predicted far
+    plain = th.nn.functional.mse_loss(pred + 0.5, target)
+    assert pretrain._fit_loss(pred + 0.5, target, 0.0) == plain
+    # errors 0.25 and 0.25, weights 1 + 4 * 1 and 1 + 4 * 0: (5 * 0.25 + 0.25) / 2
+    assert float(pretrain._fit_loss(pred + 0.5, target, 4.0)) == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="pretrain.near_weight must be >= 0"):
+        P.with_changes("cpu", pretrain={"near_weight": -1.0})
+
+
 def test_augmentations_named_by_profiles_exist():
     assert set(pretrain.AUGMENTATIONS) == set(P.ENCODER_AUGMENTATIONS)
     with pytest.raises(ValueError, match="pretrain.augment.*valid: flip, jitter"):

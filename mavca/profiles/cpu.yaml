@@ -63,6 +63,7 @@ pretrain:
   batch_size: 128
   learning_rate: 1.0e-3
   augment: []                  # minibatch augmentation: none, or any of "flip", "jitter"
+  near_weight: 0.0              # loss weight 1 + this * true proximity per cell (0: MSE)
   val_fraction: 0.1
   seed: 0
 
