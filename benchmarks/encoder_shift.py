@@ -5,7 +5,8 @@ warm-start settings) and the policy fly `--worlds` held-out corridors of `held_o
 2 m/s, one noisy trial each; on every frame the encoder's predicted proximity grid is compared with
 the true one (`pretrain.depth_targets` of the ground-truth depth): R^2 over all frames (1 - MSE
 / the per-cell variance, as `pretrain.fit_depth_encoder` reports it), and the MSE and the
-largest proximity of the grid (true, predicted) over the last 2 s before each collision.
+largest proximity of the grid (true, predicted) over the last 2 s before each collision, with
+the error split between the cells nearer than 10 m and the others.
 A much lower R^2 on the policy's frames than on the expert's would mean the encoder needs to
 be fitted on the policy's own states.
 
@@ -29,6 +30,7 @@ from mavca.profiles import load_profile
 from mavca.worlds import make_world
 
 LAST_STEPS = 10  # 2 s at 5 Hz
+NEAR = 0.5  # proximity above this: nearer than 10 m (depth_max 20 m)
 
 
 def encoder_of(model):  # noqa: ANN001, ANN201
@@ -68,6 +70,21 @@ def fly(args: tuple[str, int, str]) -> tuple[np.ndarray, np.ndarray, bool]:
     return pred.reshape(len(pred), -1), true.reshape(len(true), -1), bool(terminated)
 
 
+def split_errors(pred: np.ndarray, true: np.ndarray, near: float = NEAR) -> str:
+    """Squared and signed error (predicted - true proximity) of the cells nearer than `near`
+    (true proximity above it) and of the others: a negative signed error on near cells is an
+    obstacle seen farther away than it is."""
+    parts = []
+    for name, mask in (("near", true > near), ("far", true <= near)):
+        if mask.any():
+            err = pred[mask] - true[mask]
+            parts.append(
+                f"{name} cells ({mask.mean():.0%}): MSE {(err**2).mean():.4f}, "
+                f"signed {err.mean():+.3f}"
+            )
+    return ", ".join(parts)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", nargs="?", default="data/models/cpu/policy.zip")
@@ -88,7 +105,8 @@ def main() -> None:
             line += (
                 f"; last 2 s before its {len(ends)} collisions: MSE "
                 f"{((p_end - t_end) ** 2).mean():.4f}, largest proximity true "
-                f"{t_end.max(1).mean():.2f}, predicted {p_end.max(1).mean():.2f}"
+                f"{t_end.max(1).mean():.2f}, predicted {p_end.max(1).mean():.2f}; "
+                + split_errors(p_end, t_end)
             )
         print(line, flush=True)
 
