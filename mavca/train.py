@@ -412,6 +412,9 @@ def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, profile: Profil
 
 # Keys a resumed run may change: how far to train, and the notebook parameters.
 RESUMABLE_KEYS = ("total_steps", "pipeline")
+# Keys added to the profiles after runs were saved, with the value that gives the behaviour
+# those runs had: a saved profile without one is read with that value.
+ADDED_KEYS = {"pretrain.near_weight": 0.0}
 
 
 def profile_differences(saved: Path, profile: Profile) -> list[str]:
@@ -421,6 +424,10 @@ def profile_differences(saved: Path, profile: Profile) -> list[str]:
         old = yaml.safe_load(saved.read_text())
     except (OSError, yaml.YAMLError) as err:
         raise ValueError(f"{saved}: cannot read the run's profile ({err})") from None
+    for dotted, value in ADDED_KEYS.items():
+        section, key = dotted.split(".")
+        if isinstance(old, dict) and isinstance(old.get(section), dict):
+            old[section].setdefault(key, value)
     new = profile.to_dict()
     return [k for k in _diff_keys(old, new) if k.split(".")[0] not in RESUMABLE_KEYS]
 

@@ -449,6 +449,21 @@ def test_resume_refuses_another_profile_naming_the_keys(tmp_path):
         train.train("smoke", tmp_path / "run", resume=True)
 
 
+def test_a_key_added_later_at_its_old_behaviour_does_not_make_a_run_stale(tmp_path):
+    import yaml
+
+    from mavca import train
+    from mavca.profiles import load_profile, with_changes
+
+    saved = load_profile("cpu").to_dict()
+    del saved["pretrain"]["near_weight"]  # saved before the key existed
+    path = tmp_path / "profile.yaml"
+    path.write_text(yaml.safe_dump(saved))
+    assert train.profile_differences(path, load_profile("cpu")) == []
+    changed = with_changes("cpu", pretrain={"near_weight": 4.0})
+    assert train.profile_differences(path, changed) == ["pretrain.near_weight"]
+
+
 def test_the_memory_guard_is_one_line(tmp_path, monkeypatch, capsys):
     from mavca import cli, memory, train
 
