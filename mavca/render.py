@@ -12,7 +12,8 @@ Why in-memory meshes, and how they are handed to pybullet (3.2.7):
   every list it reads (the four lists and each row of them) and never drops them: fresh lists
   would leak ~0.6 kB per vertex, 24 MB per 1600-box world (measured). `_MeshLists` hands it
   the same list objects every time, refilled in place, so the leak is only a count on objects
-  that live anyway.
+  that live anyway; one set serves every renderer of the process, so that making and closing
+  envs (the warm start makes one per episode) does not leak a set each time.
 - Values are rounded as the OBJ files of earlier versions stored them (vertices and UVs to
   1e-5, normals to 1e-4), so that frames stay bit-identical to theirs.
 - `removeBody` does not free a body's visual shape (~0.1 kB per vertex stays in the server) and
@@ -489,6 +490,12 @@ class _MeshLists:
         return out
 
 
+# Every renderer of the process hands pybullet these same lists: a set per renderer would leak
+# its rows (~8 MB for a training corridor) each time an env is made and closed. Loading is
+# sequential, and pybullet copies the values when `createVisualShape` is called.
+_SHARED_LISTS = _MeshLists()
+
+
 def _texture_tile(material: str) -> float:
     """Metres covered by one repeat of a material's texture."""
     if material == "grass_pitch":  # the whole pitch drawn once on its square ground
@@ -550,7 +557,7 @@ class Renderer:
         self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         _OPEN.add(self)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
-        self._lists = _MeshLists()
+        self._lists = _SHARED_LISTS  # one set per process: pybullet never frees them
         self._textures: dict[str, int | None] = {}  # material -> texture id in this client
         self._retired_vertices = 0  # vertices of removed bodies, still held by the server
         self._vertices = 0  # vertices of the loaded world
