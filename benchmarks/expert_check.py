@@ -36,7 +36,8 @@ N_WORLDS, FIRST_SEED = 10, 10**6
 
 
 def add_expert_arguments(parser: argparse.ArgumentParser) -> None:
-    """The expert's options, defaulting to the cpu profile's (here and in privileged_grid.py)."""
+    """The expert's options, defaulting to the cpu profile's (here and in privileged_grid.py);
+    each is stored under its `Expert` keyword."""
     ws = profiles.load_profile("cpu").warm_start
     parser.add_argument("--temperature", type=float, default=ws.expert_temperature)
     parser.add_argument("--rollouts", choices=EXPERT_ROLLOUTS, default=ws.expert_rollouts)
@@ -50,23 +51,18 @@ def add_expert_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--path-room", type=float, default=ws.expert_path_room)
     parser.add_argument(
         "--room-from-obstacles",
-        action="store_true",
-        default=not ws.expert_structure_clearance,
+        dest="structure_clearance",
+        action="store_false",
+        default=ws.expert_structure_clearance,
         help="the floor, walls and ceiling do not count in the clearance penalty",
     )
 
 
 def expert_arguments(args: argparse.Namespace) -> dict:
-    """Expert(**these) from the options of `add_expert_arguments`."""
-    return dict(
-        temperature=args.temperature,
-        rollouts=args.rollouts,
-        reach=args.reach,
-        clearance_gain=args.clearance_gain,
-        path_gain=args.path_gain,
-        structure_clearance=not args.room_from_obstacles,
-        path_room=args.path_room,
-    )
+    """Expert(**these) from the options of `add_expert_arguments`: the keywords the profile's
+    `WarmStartArgs.expert_settings` names."""
+    keys = profiles.load_profile("cpu").warm_start.expert_settings()
+    return {key: getattr(args, key) for key in keys}
 
 
 def fly(
@@ -155,7 +151,7 @@ def main() -> None:
             f"expert (T = {args.temperature}, {args.rollouts}, reach {args.reach}, "
             f"clearance gain {args.clearance_gain}, "
             f"path gain {args.path_gain} where room >= {args.path_room} m, "
-            f"room from {'obstacles' if args.room_from_obstacles else 'all'}) "
+            f"room from {'all' if args.structure_clearance else 'obstacles'}) "
             f"at {v_d} m/s: "
             f"{wins} / {N_WORLDS} held-out corridors, "
             f"on average {height:.2f} m above the operator's line; room beyond radius + margin "

@@ -447,6 +447,24 @@ def test_obj_rounding_matches_printf():
         np.testing.assert_array_equal(render.obj_rounded(values, decimals), expected)
 
 
+def test_renderers_made_and_closed_do_not_leak_their_mesh_lists():
+    """The warm start makes and closes an env (a renderer) per episode: pybullet keeps the
+    lists each renderer hands it, so all renderers share one set."""
+    rng = np.random.default_rng(2)
+    worlds = [_random_world(rng) for _ in range(3)]
+
+    def lists_after() -> int:
+        for w in worlds:
+            r = Renderer((36, 64))
+            r.load_world(w)
+            r.close()
+        gc.collect()
+        return sum(type(o) is list for o in gc.get_objects())
+
+    before = lists_after()  # the shared set has grown to these worlds' size
+    assert lists_after() - before < 100  # a set per renderer: thousands of lists each
+
+
 def _make_reference() -> None:
     from mavca.atomic import savez_atomic
     from mavca.worlds import make_world
@@ -460,21 +478,3 @@ def _make_reference() -> None:
 
 if __name__ == "__main__":
     _make_reference()
-
-
-def test_renderers_made_and_closed_do_not_leak_their_mesh_lists():
-    """The warm start makes and closes an env (a renderer) per episode: pybullet keeps the
-    lists each renderer hands it, so all renderers share one set."""
-    rng = np.random.default_rng(2)
-    worlds = [_random_world(rng) for _ in range(6)]
-
-    def lists_after(n: int) -> int:
-        for w in worlds[:n]:
-            r = Renderer((36, 64))
-            r.load_world(w)
-            r.close()
-        gc.collect()
-        return sum(type(o) is list for o in gc.get_objects())
-
-    before = lists_after(3)  # the shared set has grown to these worlds' size
-    assert lists_after(3) - before < 100  # a set per renderer: thousands of lists each
