@@ -30,6 +30,7 @@ from gymnasium import spaces
 
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
+from mavca.pretrain import fit_depth_encoder
 from mavca.profiles import Profile, load_profile
 
 
@@ -46,12 +47,14 @@ def collect(
     encoder_path: str | None = None,
     beta: float = 1.0,
     expert: dict | None = None,
+    keep_frames: bool = False,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
     Without an actor: the expert flies (noisy), and frames + depth targets are kept. With one:
     each episode is flown by the expert with probability beta, else by the actor on the
-    encoder's features (then only features are kept). v_d ~ U(speeds) per episode. Every step
+    encoder's features (then features are kept, and with `keep_frames` the frames and depth
+    targets too, for refitting the encoder). v_d ~ U(speeds) per episode. Every step
     is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC.
     `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
     defaults).
@@ -70,9 +73,10 @@ def collect(
         k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
     }
     stats = {"episodes": 0, "successes": 0}
+    with_frames = actor is None or keep_frames
     while len(out["action"]) < n_steps:
         env = TeleopEnv(
-            v_d=float(rng.uniform(*speeds)), image_size=image_size, with_depth=actor is None
+            v_d=float(rng.uniform(*speeds)), image_size=image_size, with_depth=with_frames
         )
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         expert.reset(info["world"])
@@ -104,11 +108,11 @@ def collect(
                 ("next_state", next_obs["state"]),
             ):
                 out[key].append(value)
-            if actor is None:
+            if with_frames:
                 out["image"].append(obs["image"])
                 out["next_image"].append(next_obs["image"])
                 out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
-            else:
+            if actor is not None:
                 next_feat = encode_batch(encoder, next_obs["image"][None], next_obs["state"][None])
                 out["feature"].append(feat[0])
                 out["next_feature"].append(next_feat[0])
@@ -199,9 +203,7 @@ def warm_start(
     warm_start.json (every round's numbers)."""
     from mavca.atomic import write_atomic
     from mavca.policy import save_depth_encoder
-    from mavca.pretrain import fit_depth_encoder
     from mavca.train import export_pixel_policy
-    from mavca.vecenv import encode_batch
 
     prof = load_profile(profile)
     ws, pre = prof.warm_start, prof.pretrain
@@ -227,27 +229,13 @@ def warm_start(
     report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
     log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
-    features = [encode_batch(encoder, demos["image"], demos["state"])]
-    actions = [demos["action"]]
-    transitions = [
-        _transitions(
-            demos, features[0], encode_batch(encoder, demos["next_image"], demos["next_state"])
-        )
-    ]
+    refit = ws.refit_epochs > 0
+    rounds = [_flown(demos, encoder, keep_frames=refit)]
     del demos
-    model = feature_model(prof, features[0].shape[1], prof.seed)
+    model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
     actor = Actor(model.policy.actor)
     for r in range(ws.dagger_rounds + 1):
-        losses = fit_actor(
-            actor,
-            np.concatenate(features),
-            np.concatenate(actions),
-            ws.bc_epochs,
-            ws.bc_batch_size,
-            ws.bc_learning_rate,
-            seed=prof.seed + r,
-        )
-        row = {"round": r, "samples": int(sum(len(a) for a in actions)), "bc_loss": losses[-1]}
+        row = {"round": r, **_fit_round(actor, rounds, ws, seed=prof.seed + r)}
         if r < ws.dagger_rounds:
             actor_path = out / "actor.pt"
             th.save(actor.eval(), actor_path)
@@ -258,25 +246,95 @@ def warm_start(
                 actor_path=str(actor_path),
                 encoder_path=str(encoder_path),
                 beta=ws.beta,
+                keep_frames=refit,
                 **common,
             )
-            features.append(fresh["feature"])
-            actions.append(fresh["action"])
-            transitions.append(_transitions(fresh, fresh["feature"], fresh["next_feature"]))
+            rounds.append(_flown(fresh, None, keep_frames=refit))
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
+            del fresh
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
         log(f"[warm] round {row}")
+
+    if refit:
+        encoder, enc_report = refit_encoder(rounds, encoder, prof)
+        save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
+        report["refit"] = {k: v for k, v in enc_report.items() if k != "history"}
+        for data in rounds:
+            data.update(_features(data, encoder))
+        seed = prof.seed + ws.dagger_rounds + 1
+        row = {"round": "refit", **_fit_round(actor, rounds, ws, seed=seed)}
+        row["seconds"] = time.time() - t0
+        report["rounds"].append(row)
+        log(f"[warm] refit: {report['refit']}; {row}")
 
     narrow_policy(model, ws.log_std)
     model.save(out / "warm_model.zip")
     obs_space = TeleopEnv(image_size=common["image_size"]).observation_space
     export_pixel_policy(model, encoder, obs_space, prof).save(out / "warm_policy.zip")
+    transitions = [_transitions(d, d["feature"], d["next_feature"]) for d in rounds]
     merged = {k: np.concatenate([t[k] for t in transitions]) for k in TRANSITION_KEYS}
     np.savez(out / "transitions.npz", **merged)
     report["seconds"] = time.time() - t0
     write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
     return report
+
+
+def _flown(data: dict, encoder, keep_frames: bool) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """What the warm start keeps of a collection: features (encoded here if `encoder` is
+    given) and the transitions' fields, and the frames and depth targets when the encoder is
+    to be refitted."""
+    keep = {"state", "action", "executed", "reward", "terminated", "truncated", "next_state"}
+    keep |= {"feature", "next_feature"}
+    if keep_frames:
+        keep |= {"image", "next_image", "target"}
+    flown = {k: v for k, v in data.items() if k in keep}
+    if encoder is not None:
+        flown.update(_features(data, encoder))
+    return flown
+
+
+def _features(data: dict, encoder) -> dict[str, np.ndarray]:  # noqa: ANN001
+    from mavca.vecenv import encode_batch
+
+    return {
+        "feature": encode_batch(encoder, data["image"], data["state"]),
+        "next_feature": encode_batch(encoder, data["next_image"], data["next_state"]),
+    }
+
+
+def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa: ANN001
+    """One behaviour-cloning fit of the actor on every round's features and expert labels."""
+    losses = fit_actor(
+        actor,
+        np.concatenate([d["feature"] for d in rounds]),
+        np.concatenate([d["action"] for d in rounds]),
+        ws.bc_epochs,
+        ws.bc_batch_size,
+        ws.bc_learning_rate,
+        seed=seed,
+    )
+    return {"samples": int(sum(len(d["action"]) for d in rounds)), "bc_loss": losses[-1]}
+
+
+def refit_encoder(rounds: list[dict], encoder, prof: Profile):  # noqa: ANN001, ANN201
+    """Continue the encoder's fit for `warm_start.refit_epochs` on the demonstrations and every
+    DAgger frame (the actor's own views, the close and cluttered ones before its collisions
+    among them, which the expert's demonstrations seldom show); validated on the
+    demonstrations' held-out frames, as the first fit."""
+    demos, dagger = rounds[0], rounds[1:]
+    extra = (
+        np.concatenate([d["image"] for d in dagger]),
+        np.concatenate([d["target"] for d in dagger]),
+    )
+    return fit_depth_encoder(
+        demos["image"],
+        demos["target"],
+        prof,
+        extra=extra,
+        encoder=encoder,
+        epochs=prof.warm_start.refit_epochs,
+    )
 
 
 def collect_demonstrations(

@@ -131,10 +131,18 @@ def augmentation(names: tuple[str, ...]) -> Augmentation | None:
 
 
 def fit_depth_encoder(
-    images: np.ndarray, targets: np.ndarray, profile: Profile, progress: bool = False
+    images: np.ndarray,
+    targets: np.ndarray,
+    profile: Profile,
+    progress: bool = False,
+    extra: tuple[np.ndarray, np.ndarray] | None = None,
+    encoder: DepthEncoder | None = None,
+    epochs: int | None = None,
 ) -> tuple[DepthEncoder, dict]:
     """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report).
+    `extra` (images, targets) are further training frames, never validated on; `encoder`
+    continues an encoder's fit (default: a new one), for `epochs` (default: the profile's).
 
     The profile's `pretrain.augment` transforms each training minibatch (NCHW floats in [0, 1]
     and their target grids) before the step: more frames raised validation R^2, and these make
@@ -145,7 +153,10 @@ def fit_depth_encoder(
     n_val = max(1, int(round(pre.val_fraction * len(images))))
     x, y = th.as_tensor(images), th.as_tensor(targets)
     x_tr, y_tr, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
-    encoder = DepthEncoder(
+    if extra is not None:
+        x_tr = th.cat([x_tr, th.as_tensor(extra[0])])
+        y_tr = th.cat([y_tr, th.as_tensor(extra[1])])
+    encoder = encoder or DepthEncoder(
         profile.env.image_size,
         grid=pre.grid,
         channels=pre.channels,
@@ -156,7 +167,7 @@ def fit_depth_encoder(
     )
     optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
     generator = th.Generator().manual_seed(pre.seed)
-    epochs = range(pre.epochs)
+    epochs = range(pre.epochs if epochs is None else epochs)
     if progress:
         epochs = tqdm(epochs, desc="fit encoder", unit="epoch")
     history = []
@@ -186,6 +197,8 @@ def fit_depth_encoder(
         "val_r2": 1.0 - history[-1]["val_mse"] / max(val_var, 1e-12),
         "history": history,
     }
+    if extra is not None:
+        report["n_extra"] = len(extra[0])
     return encoder.eval(), report
 
 

@@ -304,6 +304,10 @@ class WarmStartArgs(_Section):
     start's expert-labelled states (mavca.train.BCRegularizedSAC; 0: plain SAC)"""
     workers: int
     """processes that fly the warm-start episodes"""
+    refit_epochs: int
+    """after the last DAgger round, the encoder's fit continues for this many epochs on the
+    demonstrations and every DAgger frame, then the actor is fitted on the new features (0: no
+    refit)"""
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
     expert_rollouts: str
@@ -356,6 +360,8 @@ class WarmStartArgs(_Section):
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:
             raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
+        if not self.refit_epochs >= 0:
+            raise ValueError(f"warm_start.refit_epochs must be >= 0, got {self.refit_epochs}")
         if not 0.0 < self.speeds[0] <= self.speeds[1]:
             raise ValueError(f"warm_start.speeds must be 0 < lo <= hi, got {self.speeds}")
 

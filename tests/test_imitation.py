@@ -29,6 +29,7 @@ WARM = {
     "critic_warmup_steps": 5,
     "bc_weight": 0.4,
     "workers": 1,
+    "refit_epochs": 0,
     "expert_temperature": 6.0,
     "expert_rollouts": "switch",
     "expert_reach": None,
@@ -103,6 +104,30 @@ def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
         assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_LZMA}
     best = SAC.load(tmp_path / "best_policy.zip", device="cpu")
     assert policy_fingerprint(models.load(tmp_path / "shipped")) == policy_fingerprint(best)
+
+
+def test_warm_start_refits_the_encoder_on_the_dagger_frames(tmp_path):
+    from mavca.imitation import warm_start
+
+    report = warm_start(_profile(refit_epochs=2), tmp_path, log=lambda *_: None)
+    refit = report["refit"]
+    assert refit["n_extra"] == 30  # every DAgger frame
+    assert refit["val_mse"] != report["encoder"]["val_mse"]  # the fit went on
+    assert refit["n_val"] == report["encoder"]["n_val"]  # validated on the same frames
+    assert report["rounds"][-1]["round"] == "refit" and report["rounds"][-1]["samples"] == 90
+    with np.load(tmp_path / "transitions.npz") as z:
+        assert len(z["reward"]) == 90
+        features = z["obs"]
+    # the shipped features are the refitted encoder's
+    from mavca.policy import load_depth_encoder
+    from mavca.vecenv import encode_batch
+
+    demos = imitation.collect_demonstrations(_profile(), 60, 1, 0)
+    encoder = load_depth_encoder(tmp_path / "encoder.pt")
+    again = encode_batch(encoder, demos["image"], demos["state"])
+    assert np.allclose(features[:60], again, atol=1e-5)
+    with pytest.raises(ValueError, match="refit_epochs must be >= 0"):
+        _profile(refit_epochs=-1)
 
 
 def _eval_rows(out):

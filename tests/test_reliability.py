@@ -456,12 +456,16 @@ def test_a_key_added_later_at_its_old_behaviour_does_not_make_a_run_stale(tmp_pa
     from mavca.profiles import load_profile, with_changes
 
     saved = load_profile("cpu").to_dict()
-    del saved["pretrain"]["near_weight"]  # saved before the key existed
+    del saved["pretrain"]["near_weight"]  # saved before the keys existed
+    del saved["warm_start"]["refit_epochs"]
     path = tmp_path / "profile.yaml"
     path.write_text(yaml.safe_dump(saved))
     assert train.profile_differences(path, load_profile("cpu")) == []
-    changed = with_changes("cpu", pretrain={"near_weight": 4.0})
-    assert train.profile_differences(path, changed) == ["pretrain.near_weight"]
+    changed = with_changes("cpu", pretrain={"near_weight": 4.0}, warm_start={"refit_epochs": 5})
+    assert train.profile_differences(path, changed) == [
+        "pretrain.near_weight",
+        "warm_start.refit_epochs",
+    ]
 
 
 def test_the_memory_guard_is_one_line(tmp_path, monkeypatch, capsys):
