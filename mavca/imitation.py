@@ -12,6 +12,9 @@ have none, and it then collides). The route measured here instead:
    regresses the expert's action (MSE on the squashed mean).
 4. *DAgger*: the actor flies (with probability `beta` an episode is flown by the expert), the
    expert labels every visited state, the data is aggregated and the actor refitted.
+5. *Encoder refit* (optional, `refit_epochs`): the encoder's fit continues on the
+   demonstrations and every DAgger frame (labelled by the true depth), so that it sees the
+   actor's own views, then the actor is fitted once more on the new features.
 
 The policy deployed sees RGB + state only; the expert is used in training only. The result is
 exported as the usual pixel SAC model (encoder inside), so evaluation is unchanged.
@@ -209,6 +212,7 @@ def warm_start(
     ws, pre = prof.warm_start, prof.pretrain
     if ws is None or pre is None:
         raise ValueError(f"profile {prof.name!r} has no warm_start (or no pretrain) section")
+    th.set_num_threads(prof.torch_threads)  # as mavca.train, also when run on its own
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     common = collect_kwargs(prof)
