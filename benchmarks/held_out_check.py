@@ -1,10 +1,11 @@
 """Compare policies on more held-out training-like corridors than training's evaluation uses.
 
-Training picks its checkpoint on 10 held-out corridors (generator seeds 10^6 ... 10^6 + 9) at
-2 m/s, one trial each: an SR of 0.2 there has a 95 % interval of about 0 to 0.5. To choose
-between two training routes without looking at Table I, this flies each policy on `--worlds`
-further corridors (seeds from 10^6 + 10, still never used for training, never TL/TU/FP/PG) at
-each speed, one noisy trial each (trial seed k), on two worker processes.
+Training picks its checkpoint on 30 held-out corridors (the cpu profile's `eval`: generator
+seeds 2·10^6 ... 2·10^6 + 29; before this landing 10 from 10^6) at 2 m/s, one trial each. To
+choose between two training routes without looking at Table I, this flies each policy on
+`--worlds` other corridors (seeds from 10^6 + 10, never used for training or for picking a
+checkpoint, never TL/TU/FP/PG) at each speed, one noisy trial each (trial seed k), on two
+worker processes.
 
     python benchmarks/held_out_check.py POLICY.zip [POLICY.zip ...] [--worlds 30]
 
@@ -25,7 +26,7 @@ from mavca import paper
 from mavca.evaluation import load_policy
 from mavca.worlds import make_world
 
-FIRST_SEED = 10**6 + 10  # past the 10 corridors of training's own held-out evaluation
+FIRST_SEED = 10**6 + 10  # past the 10 corridors training once evaluated on (now 2·10^6 on)
 _MODELS: dict = {}
 
 

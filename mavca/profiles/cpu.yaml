@@ -42,8 +42,8 @@ sac:
 
 eval:
   freq: 5000                    # SAC's held-out SR oscillates: evaluate often, keep the best
-  n_worlds: 10                  # held-out training-like corridors (not TL1-TL4)
-  first_seed: 1000000
+  n_worlds: 30                  # held-out training-like corridors (not TL1-TL4); 10 picked badly
+  first_seed: 2000000           # apart from benchmarks/held_out_check.py's 10^6 + 10 ... + 69
   eval_noise: true
 
 pretrain:
@@ -82,7 +82,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   workers: 2
-  refit_epochs: 0               # encoder epochs on demonstrations + DAgger frames after DAgger (0: none)
+  refit_epochs: 5               # encoder epochs on demonstrations + DAgger frames after DAgger (0: none)
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
   expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
   expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
