@@ -38,8 +38,8 @@ sac:
   optimize_memory_usage: false
 eval:
   freq: 5000
-  n_worlds: 10
-  first_seed: 1000000
+  n_worlds: 30
+  first_seed: 2000000
   eval_noise: true
 pretrain:
   n_frames: 30000
@@ -74,6 +74,7 @@ pretrain:
   batch_size: 128
   learning_rate: 0.001
   augment: []
+  near_weight: 0.0
   val_fraction: 0.1
   seed: 0
 pipeline:
@@ -156,6 +157,7 @@ warm_start:
   critic_warmup_steps: 5000
   bc_weight: 0.4
   workers: 2
+  refit_epochs: 5
   expert_temperature: 6.0
   expert_rollouts: switch
   expert_reach: null
