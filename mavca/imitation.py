@@ -276,7 +276,7 @@ def warm_start(
     model.save(out / "warm_model.zip")
     obs_space = TeleopEnv(image_size=common["image_size"]).observation_space
     export_pixel_policy(model, encoder, obs_space, prof).save(out / "warm_policy.zip")
-    transitions = [_transitions(d, d["feature"], d["next_feature"]) for d in rounds]
+    transitions = [_transitions(d) for d in rounds]
     merged = {k: np.concatenate([t[k] for t in transitions]) for k in TRANSITION_KEYS}
     np.savez(out / "transitions.npz", **merged)
     report["seconds"] = time.time() - t0
@@ -391,10 +391,10 @@ def collect_kwargs(prof: Profile) -> dict:
     )
 
 
-def _transitions(data: dict, obs: np.ndarray, next_obs: np.ndarray) -> dict[str, np.ndarray]:
+def _transitions(data: dict) -> dict[str, np.ndarray]:
     return {
-        "obs": obs.astype(np.float32),
-        "next_obs": next_obs.astype(np.float32),
+        "obs": data["feature"].astype(np.float32),
+        "next_obs": data["next_feature"].astype(np.float32),
         "executed": data["executed"].astype(np.float32),
         "reward": data["reward"].astype(np.float32),
         "terminated": data["terminated"].astype(bool),

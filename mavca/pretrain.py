@@ -156,15 +156,16 @@ def fit_depth_encoder(
     if extra is not None:
         x_tr = th.cat([x_tr, th.as_tensor(extra[0])])
         y_tr = th.cat([y_tr, th.as_tensor(extra[1])])
-    encoder = encoder or DepthEncoder(
-        profile.env.image_size,
-        grid=pre.grid,
-        channels=pre.channels,
-        kernels=pre.kernels,
-        strides=pre.strides,
-        embed_dim=pre.embed_dim,
-        head=pre.head,
-    )
+    if encoder is None:
+        encoder = DepthEncoder(
+            profile.env.image_size,
+            grid=pre.grid,
+            channels=pre.channels,
+            kernels=pre.kernels,
+            strides=pre.strides,
+            embed_dim=pre.embed_dim,
+            head=pre.head,
+        )
     optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
     generator = th.Generator().manual_seed(pre.seed)
     epochs = range(pre.epochs if epochs is None else epochs)
