@@ -14,7 +14,9 @@ have none, and it then collides). The route measured here instead:
    expert labels every visited state, the data is aggregated and the actor refitted.
 5. *Encoder refit* (optional, `refit_epochs`): the encoder's fit continues on the
    demonstrations and every DAgger frame (labelled by the true depth), so that it sees the
-   actor's own views, then the actor is fitted once more on the new features.
+   actor's own views, then the actor is fitted once more on the new features. With
+   `refit_round_epochs` the fit also continues between DAgger rounds, on the frames flown so
+   far, so that the next round is flown with an encoder that has seen the actor's views.
 
 The policy deployed sees RGB + state only; the expert is used in training only. The result is
 exported as the usual pixel SAC model (encoder inside), so evaluation is unchanged.
@@ -233,7 +235,7 @@ def warm_start(
     report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
     log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
-    refit = ws.refit_epochs > 0
+    refit = ws.refit_epochs > 0 or ws.refit_round_epochs > 0
     rounds = [_flown(demos, encoder, keep_frames=refit)]
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
@@ -256,12 +258,20 @@ def warm_start(
             rounds.append(_flown(fresh, None, keep_frames=refit))
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
             del fresh
+            if ws.refit_round_epochs > 0 and r + 1 < ws.dagger_rounds:
+                encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_round_epochs)
+                save_depth_encoder(
+                    encoder, encoder_path, report=json.dumps(enc_report, default=float)
+                )
+                row["encoder_val_r2"] = enc_report["val_r2"]
+                for data in rounds:
+                    data.update(_features(data, encoder))
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
         log(f"[warm] round {row}")
 
-    if refit:
-        encoder, enc_report = refit_encoder(rounds, encoder, prof)
+    if ws.refit_epochs > 0:
+        encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_epochs)
         save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
         report["refit"] = {k: v for k, v in enc_report.items() if k != "history"}
         for data in rounds:
@@ -321,9 +331,9 @@ def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa
     return {"samples": int(sum(len(d["action"]) for d in rounds)), "bc_loss": losses[-1]}
 
 
-def refit_encoder(rounds: list[dict], encoder, prof: Profile):  # noqa: ANN001, ANN201
-    """Continue the encoder's fit for `warm_start.refit_epochs` on the demonstrations and every
-    DAgger frame (the actor's own views, the close and cluttered ones before its collisions
+def refit_encoder(rounds: list[dict], encoder, prof: Profile, epochs: int):  # noqa: ANN001, ANN201
+    """Continue the encoder's fit for `epochs` on the demonstrations and every
+    DAgger frame so far (the actor's own views, the close and cluttered ones before its collisions
     among them, which the expert's demonstrations seldom show); validated on the
     demonstrations' held-out frames, as the first fit."""
     demos, dagger = rounds[0], rounds[1:]
@@ -337,7 +347,7 @@ def refit_encoder(rounds: list[dict], encoder, prof: Profile):  # noqa: ANN001, 
         prof,
         extra=extra,
         encoder=encoder,
-        epochs=prof.warm_start.refit_epochs,
+        epochs=epochs,
     )
 
 

@@ -308,6 +308,10 @@ class WarmStartArgs(_Section):
     """after the last DAgger round, the encoder's fit continues for this many epochs on the
     demonstrations and every DAgger frame, then the actor is fitted on the new features (0: no
     refit)"""
+    refit_round_epochs: int
+    """after each DAgger round but the last, the encoder's fit continues for this many epochs on
+    the demonstrations and the DAgger frames so far, so that the next round is flown with it
+    (0: the encoder changes only after the last round)"""
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
     expert_rollouts: str
@@ -362,6 +366,10 @@ class WarmStartArgs(_Section):
             raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
         if not self.refit_epochs >= 0:
             raise ValueError(f"warm_start.refit_epochs must be >= 0, got {self.refit_epochs}")
+        if not self.refit_round_epochs >= 0:
+            raise ValueError(
+                f"warm_start.refit_round_epochs must be >= 0, got {self.refit_round_epochs}"
+            )
         if not 0.0 < self.speeds[0] <= self.speeds[1]:
             raise ValueError(f"warm_start.speeds must be 0 < lo <= hi, got {self.speeds}")
 

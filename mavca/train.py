@@ -414,7 +414,11 @@ def _load_checkpoint(ckpt_dir: Path, latest: dict, venv: VecEnv, profile: Profil
 RESUMABLE_KEYS = ("total_steps", "pipeline")
 # Keys added to the profiles after runs were saved, with the value that gives the behaviour
 # those runs had: a saved profile without one is read with that value.
-ADDED_KEYS = {"pretrain.near_weight": 0.0, "warm_start.refit_epochs": 0}
+ADDED_KEYS = {
+    "pretrain.near_weight": 0.0,
+    "warm_start.refit_epochs": 0,
+    "warm_start.refit_round_epochs": 0,
+}
 
 
 def profile_differences(saved: Path, profile: Profile) -> list[str]:

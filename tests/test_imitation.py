@@ -30,6 +30,7 @@ WARM = {
     "bc_weight": 0.4,
     "workers": 1,
     "refit_epochs": 0,
+    "refit_round_epochs": 0,
     "expert_temperature": 6.0,
     "expert_rollouts": "switch",
     "expert_reach": None,
@@ -128,6 +129,29 @@ def test_warm_start_refits_the_encoder_on_the_dagger_frames(tmp_path):
     assert np.allclose(features[:60], again, atol=1e-5)
     with pytest.raises(ValueError, match="refit_epochs must be >= 0"):
         _profile(refit_epochs=-1)
+
+
+def test_warm_start_refits_the_encoder_between_dagger_rounds(tmp_path):
+    from mavca.imitation import warm_start
+    from mavca.policy import load_depth_encoder
+    from mavca.vecenv import encode_batch
+
+    prof = _profile(dagger_rounds=2, refit_round_epochs=1)
+    report = warm_start(prof, tmp_path, log=lambda *_: None)
+    first, last = report["rounds"][0], report["rounds"][1]
+    assert "encoder_val_r2" in first  # refitted before the second round was flown
+    assert "encoder_val_r2" not in last and "refit" not in report  # none after the last
+    assert first["encoder_val_r2"] != report["encoder"]["val_r2"]
+    with np.load(tmp_path / "transitions.npz") as z:
+        assert len(z["reward"]) == 120
+        features = z["obs"]
+    demos = imitation.collect_demonstrations(prof, 60, 1, 0)
+    encoder = load_depth_encoder(tmp_path / "encoder.pt")  # the refitted one, re-encoded with
+    assert np.allclose(
+        features[:60], encode_batch(encoder, demos["image"], demos["state"]), atol=1e-5
+    )
+    with pytest.raises(ValueError, match="refit_round_epochs must be >= 0"):
+        _profile(refit_round_epochs=-1)
 
 
 def _eval_rows(out):
