@@ -83,7 +83,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   workers: 2
   refit_epochs: 5               # encoder epochs on demonstrations + DAgger frames after DAgger (0: none)
-  refit_round_epochs: 0         # the same between DAgger rounds, before the next is flown (0: none)
+  refit_round_epochs: 2         # the same between DAgger rounds, before the next is flown (0: none)
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
   expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
   expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
