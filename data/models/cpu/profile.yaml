@@ -1,5 +1,5 @@
 name: cpu
-seed: 0
+seed: 2
 total_steps: 15000
 torch_threads: 1
 device: cpu
@@ -158,6 +158,7 @@ warm_start:
   bc_weight: 0.4
   workers: 2
   refit_epochs: 5
+  refit_round_epochs: 2
   expert_temperature: 6.0
   expert_rollouts: switch
   expert_reach: null

@@ -158,6 +158,7 @@ warm_start:
   bc_weight: 0.4
   workers: 2
   refit_epochs: 5
+  refit_round_epochs: 2
   expert_temperature: 6.0
   expert_rollouts: switch
   expert_reach: null
