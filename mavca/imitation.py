@@ -259,23 +259,17 @@ def warm_start(
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
             del fresh
             if ws.refit_round_epochs > 0 and r + 1 < ws.dagger_rounds:
-                encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_round_epochs)
-                save_depth_encoder(
-                    encoder, encoder_path, report=json.dumps(enc_report, default=float)
+                encoder, enc_report = refit_encoder(
+                    rounds, encoder, prof, ws.refit_round_epochs, encoder_path
                 )
                 row["encoder_val_r2"] = enc_report["val_r2"]
-                for data in rounds:
-                    data.update(_features(data, encoder))
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
         log(f"[warm] round {row}")
 
     if ws.refit_epochs > 0:
-        encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_epochs)
-        save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
+        encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_epochs, encoder_path)
         report["refit"] = {k: v for k, v in enc_report.items() if k != "history"}
-        for data in rounds:
-            data.update(_features(data, encoder))
         seed = prof.seed + ws.dagger_rounds + 1
         row = {"round": "refit", **_fit_round(actor, rounds, ws, seed=seed)}
         row["seconds"] = time.time() - t0
@@ -331,24 +325,26 @@ def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa
     return {"samples": int(sum(len(d["action"]) for d in rounds)), "bc_loss": losses[-1]}
 
 
-def refit_encoder(rounds: list[dict], encoder, prof: Profile, epochs: int):  # noqa: ANN001, ANN201
-    """Continue the encoder's fit for `epochs` on the demonstrations and every
-    DAgger frame so far (the actor's own views, the close and cluttered ones before its collisions
-    among them, which the expert's demonstrations seldom show); validated on the
-    demonstrations' held-out frames, as the first fit."""
+def refit_encoder(rounds: list[dict], encoder, prof: Profile, epochs: int, path: Path):  # noqa: ANN001, ANN201
+    """Continue the encoder's fit for `epochs` on the demonstrations and every DAgger frame so
+    far (the actor's own views, the close and cluttered ones before its collisions among them,
+    which the expert's demonstrations seldom show); validated on the demonstrations' held-out
+    frames, as the first fit. The encoder is saved to `path` (where the next DAgger round's
+    workers load it) and every round re-encoded with it. Returns (encoder, report)."""
+    from mavca.policy import save_depth_encoder
+
     demos, dagger = rounds[0], rounds[1:]
     extra = (
         np.concatenate([d["image"] for d in dagger]),
         np.concatenate([d["target"] for d in dagger]),
     )
-    return fit_depth_encoder(
-        demos["image"],
-        demos["target"],
-        prof,
-        extra=extra,
-        encoder=encoder,
-        epochs=epochs,
+    encoder, report = fit_depth_encoder(
+        demos["image"], demos["target"], prof, extra=extra, encoder=encoder, epochs=epochs
     )
+    save_depth_encoder(encoder, path, report=json.dumps(report, default=float))
+    for data in rounds:
+        data.update(_features(data, encoder))
+    return encoder, report
 
 
 def collect_demonstrations(
