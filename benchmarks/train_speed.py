@@ -39,7 +39,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from timing import wrap_timer  # benchmarks/timing.py, beside this script
 
 from mavca import train as T
-from mavca.policy import DepthEncoder
+from mavca.pretrain import build_encoder
 from mavca.profiles import PROFILE_NAMES, Profile, load_profile, with_changes
 from mavca.vecenv import EncodeObservations, make_vec_env
 
@@ -81,13 +81,6 @@ def timed_vec_env(profile: Profile, env_fn=timed_env) -> VecEnv:  # noqa: ANN001
     return DummyVecEnv(fns)
 
 
-def _untrained_encoder(profile: Profile) -> DepthEncoder:
-    pre = profile.pretrain
-    return DepthEncoder(
-        profile.env.image_size, pre.grid, pre.channels, pre.kernels, pre.strides, pre.embed_dim
-    )
-
-
 def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict:  # noqa: ANN001
     """A short SAC run of a profile; env steps/s and the share of wall time per activity."""
     profile = load_profile(name)
@@ -112,7 +105,7 @@ def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict: 
     inner.step_wait = step_wait
     if profile.pretrained:
         th.manual_seed(profile.seed)  # the same untrained encoder in every run
-        venv = EncodeObservations(inner, _untrained_encoder(profile))
+        venv = EncodeObservations(inner, build_encoder(profile))
         wrap_timer(venv, "encode", totals, "encoder")
     model = T._new_model(profile, venv)
     wrap_timer(model, "predict", totals, "policy")
@@ -176,7 +169,7 @@ def estimate(name: str, env_steps: int, grad_steps: int) -> dict:
 
     venv = make_vec_env(profile)
     if profile.pretrained:
-        venv = EncodeObservations(venv, _untrained_encoder(profile))
+        venv = EncodeObservations(venv, build_encoder(profile))
     model = T._new_model(profile, venv)
 
     model.learn(n_envs * 2)  # warm-up: first resets, worker start-up

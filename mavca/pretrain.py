@@ -130,6 +130,21 @@ def augmentation(names: tuple[str, ...]) -> Augmentation | None:
     return augment
 
 
+def build_encoder(profile: ProfileSource) -> DepthEncoder:
+    """A new, untrained `DepthEncoder` of the profile's `pretrain` shape, for its image size."""
+    profile = load_profile(profile)
+    pre = profile.pretrain
+    return DepthEncoder(
+        profile.env.image_size,
+        grid=pre.grid,
+        channels=pre.channels,
+        kernels=pre.kernels,
+        strides=pre.strides,
+        embed_dim=pre.embed_dim,
+        head=pre.head,
+    )
+
+
 def fit_depth_encoder(
     images: np.ndarray,
     targets: np.ndarray,
@@ -157,15 +172,7 @@ def fit_depth_encoder(
         x_tr = th.cat([x_tr, th.as_tensor(extra[0])])
         y_tr = th.cat([y_tr, th.as_tensor(extra[1])])
     if encoder is None:
-        encoder = DepthEncoder(
-            profile.env.image_size,
-            grid=pre.grid,
-            channels=pre.channels,
-            kernels=pre.kernels,
-            strides=pre.strides,
-            embed_dim=pre.embed_dim,
-            head=pre.head,
-        )
+        encoder = build_encoder(profile)
     optimizer = th.optim.Adam(encoder.parameters(), lr=pre.learning_rate)
     generator = th.Generator().manual_seed(pre.seed)
     epochs = range(pre.epochs if epochs is None else epochs)

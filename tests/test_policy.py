@@ -321,3 +321,15 @@ def test_encode_batch_in_chunks_equals_one_pass():
     assert whole.shape == (7, 16 + 12)
     np.testing.assert_allclose(encode_batch(encoder, images, states, chunk=3), whole, atol=1e-6)
     np.testing.assert_array_equal(whole[:, 16:], states)
+
+
+@pytest.mark.parametrize("name", ["smoke", "cpu"])
+def test_build_encoder_follows_the_profile(name):
+    from mavca.pretrain import build_encoder
+    from mavca.profiles import load_profile
+
+    pre = load_profile(name).pretrain
+    encoder = build_encoder(name).eval()
+    assert encoder.head_kind == pre.head and encoder.embed_dim == pre.embed_dim
+    h, w = load_profile(name).env.image_size
+    assert encoder.embed(th.rand(2, 3, h, w)).shape == (2, pre.embed_dim)
