@@ -60,7 +60,9 @@ def collect(
     each episode is flown by the expert with probability beta, else by the actor on the
     encoder's features (then features are kept, and with `keep_frames` the frames and depth
     targets too, for refitting the encoder). v_d ~ U(speeds) per episode. Every step
-    is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC.
+    is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC;
+    a step's next frame is the next step's frame, so only those after an episode's last step
+    (and after the collection's) are kept apart (`frame_end`, `end_image`; see `_features`).
     `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
     defaults).
     """
@@ -74,9 +76,8 @@ def collect(
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
     expert = Expert(**(expert or {}))
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
-    out: dict[str, list] = {
-        k: [] for k in keys + ("image", "next_image", "target", "feature", "next_feature")
-    }
+    frames = ("image", "frame_end", "end_image", "target")
+    out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature")}
     stats = {"episodes": 0, "successes": 0}
     with_frames = actor is None or keep_frames
     while len(out["action"]) < n_steps:
@@ -103,6 +104,7 @@ def collect(
                     act = actor(th.as_tensor(feat)).numpy()[0]
             next_obs, reward, terminated, truncated, info = env.step(act)
             done = terminated or truncated
+            last = done or len(out["action"]) + 1 == n_steps
             for key, value in (
                 ("state", obs["state"]),
                 ("action", a_exp),
@@ -113,9 +115,11 @@ def collect(
                 ("next_state", next_obs["state"]),
             ):
                 out[key].append(value)
-            if with_frames:
+            if with_frames:  # a next frame is the next step's, except where a run of steps ends
                 out["image"].append(obs["image"])
-                out["next_image"].append(next_obs["image"])
+                out["frame_end"].append(last)
+                if last:
+                    out["end_image"].append(next_obs["image"])
                 out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
             if actor is not None:
                 next_feat = encode_batch(encoder, next_obs["image"][None], next_obs["state"][None])
@@ -295,7 +299,7 @@ def _flown(data: dict, encoder, keep_frames: bool) -> dict[str, np.ndarray]:  # 
     keep = {"state", "action", "executed", "reward", "terminated", "truncated", "next_state"}
     keep |= {"feature", "next_feature"}
     if keep_frames:
-        keep |= {"image", "next_image", "target"}
+        keep |= {"image", "frame_end", "end_image", "target"}
     flown = {k: v for k, v in data.items() if k in keep}
     if encoder is not None:
         flown.update(_features(data, encoder))
@@ -303,12 +307,23 @@ def _flown(data: dict, encoder, keep_frames: bool) -> dict[str, np.ndarray]:  # 
 
 
 def _features(data: dict, encoder) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """[embedding, state] of every step and of its next observation. A step's next frame is
+    the next step's frame, so each frame is encoded once; only the frames after the last step
+    of each run of steps (`frame_end`: an episode's end, or where a collection stopped) are
+    kept and encoded apart."""
     from mavca.vecenv import encode_batch
 
-    return {
-        "feature": encode_batch(encoder, data["image"], data["state"]),
-        "next_feature": encode_batch(encoder, data["next_image"], data["next_state"]),
-    }
+    feature = encode_batch(encoder, data["image"], data["state"])
+    n_embed = feature.shape[1] - data["state"].shape[1]
+    ends = np.asarray(data["frame_end"], dtype=bool)
+    embed, next_embed = feature[:, :n_embed], np.empty_like(feature[:, :n_embed])
+    inner = np.flatnonzero(~ends)
+    next_embed[inner] = embed[inner + 1]
+    next_embed[ends] = encode_batch(encoder, data["end_image"], data["next_state"][ends])[
+        :, :n_embed
+    ]
+    next_state = np.asarray(data["next_state"], dtype=np.float32)
+    return {"feature": feature, "next_feature": np.concatenate([next_embed, next_state], axis=1)}
 
 
 def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa: ANN001

@@ -195,3 +195,37 @@ def test_bc_term_pulls_the_actor_to_the_expert_labels_and_is_not_saved(tmp_path)
     assert err_bc < 0.01 < err_sac
     loaded = BCRegularizedSAC.load(tmp_path / "m50.0.zip")
     assert loaded.demo_obs is None  # the demonstrations stay in transitions.npz
+
+
+def test_offline_features_equal_those_flown_across_episode_and_worker_ends(tmp_path):
+    """The next-step features rebuilt from each frame once (`_features`) are those the DAgger
+    actor saw when it flew, across collisions and the ends of both workers' collections."""
+    from mavca.policy import save_depth_encoder
+    from mavca.pretrain import build_encoder
+
+    prof = _profile()
+    th.manual_seed(0)
+    encoder = build_encoder(prof).eval()
+    save_depth_encoder(encoder, tmp_path / "encoder.pt")
+    n_features = encoder.embed_dim + 12
+    actor = imitation.Actor(imitation.feature_model(prof, n_features, 0).policy.actor)
+    th.save(actor.eval(), tmp_path / "actor.pt")
+    kwargs = imitation.collect_kwargs(prof)
+    flown = imitation.collect_parallel(
+        70,
+        2,
+        0,
+        actor_path=str(tmp_path / "actor.pt"),
+        encoder_path=str(tmp_path / "encoder.pt"),
+        beta=0.0,
+        keep_frames=True,
+        **kwargs,
+    )
+    ends = flown["frame_end"]
+    episodes = flown["terminated"] | flown["truncated"]
+    assert flown["stats"][0] >= 3 and ends.sum() == len(flown["end_image"])
+    assert ends.sum() > episodes.sum() and np.all(ends[episodes])  # worker ends too
+    assert np.allclose(flown["next_state"][~ends], flown["state"][1:][~ends[:-1]])
+    offline = imitation._features(flown, encoder)
+    assert np.allclose(offline["feature"], flown["feature"], atol=1e-5)
+    assert np.allclose(offline["next_feature"], flown["next_feature"], atol=1e-5)
