@@ -8,7 +8,10 @@ shape from scratch for `--epochs`. It prints the BC loss before and after each e
 writes RUN_DIR/NAME.zip, a pixel policy like the run's `warm_policy.zip`, for
 `held_out_check.py`.
 
-    python benchmarks/actor_refit.py RUN_DIR NAME --epochs 15 [--lr 1e-3] [--fresh]
+    python benchmarks/actor_refit.py RUN_DIR NAME --epochs 15 [--lr 1e-3] [--fresh] [--profile P]
+
+The profile (batch size, log std, camera) is RUN_DIR/profile.yaml, which `mavca.train` writes;
+give `--profile` for a folder that `python -m mavca.imitation` alone filled.
 """
 
 from __future__ import annotations
@@ -28,10 +31,12 @@ from mavca.train import export_pixel_policy
 FIT_SEED, FRESH_SEED = 99, 7  # apart from the warm start's seeds (profile seed + round)
 
 
-def refit(run: Path, name: str, epochs: int, lr: float, fresh: bool) -> Path:
+def refit(
+    run: Path, name: str, epochs: int, lr: float, fresh: bool, profile: str | None = None
+) -> Path:
     """Refit the run's actor (module docstring); returns the pixel policy's path."""
     th.set_num_threads(1)
-    prof = load_profile(run / "profile.yaml")
+    prof = load_profile(profile or str(run / "profile.yaml"))
     features, labels = load_labels(run / "transitions.npz")
     if fresh:
         model = feature_model(prof, features.shape[1], FRESH_SEED)
@@ -59,10 +64,11 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, required=True)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--fresh", action="store_true", help="a new actor, not the run's")
+    parser.add_argument("--profile", default=None, help="default: RUN/profile.yaml")
     args = parser.parse_args()
     if args.epochs < 1:
         raise ValueError(f"--epochs must be at least 1, got {args.epochs}")
-    print(refit(args.run, args.name, args.epochs, args.lr, args.fresh))
+    print(refit(args.run, args.name, args.epochs, args.lr, args.fresh, args.profile))
 
 
 if __name__ == "__main__":
