@@ -76,7 +76,7 @@ def collect(
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
     expert = Expert(**(expert or {}))
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
-    frames = ("image", "frame_end", "end_image", "target")
+    frames = ("image", "frame_end", "end_image", "target", "end_target")
     out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature")}
     stats = {"episodes": 0, "successes": 0}
     with_frames = actor is None or keep_frames
@@ -120,6 +120,9 @@ def collect(
                 out["frame_end"].append(last)
                 if last:
                     out["end_image"].append(next_obs["image"])
+                    out["end_target"].append(
+                        depth_targets(next_obs["depth"][None], grid, depth_max)[0]
+                    )
                 out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
             if actor is not None:
                 next_feat = encode_batch(encoder, next_obs["image"][None], next_obs["state"][None])
@@ -240,7 +243,8 @@ def warm_start(
     log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
     refit = ws.refit_epochs > 0 or ws.refit_round_epochs > 0
-    rounds = [_flown(demos, encoder, keep_frames=refit)]
+    keep = refit or ws.privileged_critic  # frames and depth targets of every round
+    rounds = [_flown(demos, encoder, keep_frames=keep)]
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
     actor = Actor(model.policy.actor)
@@ -256,10 +260,10 @@ def warm_start(
                 actor_path=str(actor_path),
                 encoder_path=str(encoder_path),
                 beta=ws.beta,
-                keep_frames=refit,
+                keep_frames=keep,
                 **common,
             )
-            rounds.append(_flown(fresh, None, keep_frames=refit))
+            rounds.append(_flown(fresh, None, keep_frames=keep))
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
             del fresh
             if ws.refit_round_epochs > 0 and r + 1 < ws.dagger_rounds:
@@ -285,7 +289,8 @@ def warm_start(
     obs_space = TeleopEnv(image_size=common["image_size"]).observation_space
     export_pixel_policy(model, encoder, obs_space, prof).save(out / "warm_policy.zip")
     transitions = [_transitions(d) for d in rounds]
-    merged = {k: np.concatenate([t[k] for t in transitions]) for k in TRANSITION_KEYS}
+    keys = [k for k in transitions[0] if all(k in t for t in transitions)]
+    merged = {k: np.concatenate([t[k] for t in transitions]) for k in keys}
     np.savez(out / "transitions.npz", **merged)
     report["seconds"] = time.time() - t0
     write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
@@ -299,7 +304,7 @@ def _flown(data: dict, encoder, keep_frames: bool) -> dict[str, np.ndarray]:  # 
     keep = {"state", "action", "executed", "reward", "terminated", "truncated", "next_state"}
     keep |= {"feature", "next_feature"}
     if keep_frames:
-        keep |= {"image", "frame_end", "end_image", "target"}
+        keep |= {"image", "frame_end", "end_image", "target", "end_target"}
     flown = {k: v for k, v in data.items() if k in keep}
     if encoder is not None:
         flown.update(_features(data, encoder))
@@ -316,14 +321,20 @@ def _features(data: dict, encoder) -> dict[str, np.ndarray]:  # noqa: ANN001
     feature = encode_batch(encoder, data["image"], data["state"])
     n_embed = feature.shape[1] - data["state"].shape[1]
     ends = np.asarray(data["frame_end"], dtype=bool)
-    embed, next_embed = feature[:, :n_embed], np.empty_like(feature[:, :n_embed])
-    inner = np.flatnonzero(~ends)
-    next_embed[inner] = embed[inner + 1]
-    next_embed[ends] = encode_batch(encoder, data["end_image"], data["next_state"][ends])[
-        :, :n_embed
-    ]
+    end_embed = encode_batch(encoder, data["end_image"], data["next_state"][ends])[:, :n_embed]
+    next_embed = _next_values(feature[:, :n_embed], end_embed, ends)
     next_state = np.asarray(data["next_state"], dtype=np.float32)
     return {"feature": feature, "next_feature": np.concatenate([next_embed, next_state], axis=1)}
+
+
+def _next_values(values: np.ndarray, end_values: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Each step's value of its next observation: the next step's value, and `end_values`
+    (one per True in `ends`, in order) where a run of steps ends."""
+    out = np.empty_like(values)
+    inner = np.flatnonzero(~ends)
+    out[inner] = values[inner + 1]
+    out[ends] = end_values
+    return out
 
 
 def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa: ANN001
@@ -413,7 +424,9 @@ def collect_kwargs(prof: Profile) -> dict:
 
 
 def _transitions(data: dict) -> dict[str, np.ndarray]:
-    return {
+    """What transitions.npz keeps of a round; with its depth targets also the true grid of
+    each observation and next observation (flattened), the columns a privileged critic reads."""
+    out = {
         "obs": data["feature"].astype(np.float32),
         "next_obs": data["next_feature"].astype(np.float32),
         "executed": data["executed"].astype(np.float32),
@@ -422,6 +435,12 @@ def _transitions(data: dict) -> dict[str, np.ndarray]:
         "truncated": data["truncated"].astype(bool),
         "label": data["action"].astype(np.float32),
     }
+    if "target" in data:
+        grid = data["target"].reshape(len(data["target"]), -1).astype(np.float32)
+        end_grid = data["end_target"].reshape(len(data["end_target"]), -1).astype(np.float32)
+        out["grid"] = grid
+        out["next_grid"] = _next_values(grid, end_grid, np.asarray(data["frame_end"], bool))
+    return out
 
 
 def load_labels(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -433,10 +452,20 @@ def load_labels(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         return z["obs"], z["label"]
 
 
-def fill_replay_buffer(model, path: str | Path) -> int:  # noqa: ANN001
-    """Add the warm start's transitions to an SB3 model's replay buffer; returns how many."""
+def fill_replay_buffer(model, path: str | Path, true_grid: bool = False) -> int:  # noqa: ANN001
+    """Add the warm start's transitions to an SB3 model's replay buffer; returns how many.
+    With `true_grid` each observation is followed by its true depth grid (the privileged
+    columns of `mavca.vecenv.EncodeObservations`)."""
     with np.load(path) as z:
+        if true_grid and "grid" not in z.files:
+            raise ValueError(
+                f"{path} holds no true depth grids (a warm start with neither "
+                "warm_start.privileged_critic nor an encoder refit); a privileged critic needs them"
+            )
         t = {k: z[k] for k in BUFFER_KEYS}
+        if true_grid:
+            t["obs"] = np.concatenate([t["obs"], z["grid"]], axis=1)
+            t["next_obs"] = np.concatenate([t["next_obs"], z["next_grid"]], axis=1)
     buffer = model.replay_buffer
     n_envs = buffer.n_envs
     n = len(t["reward"]) // n_envs * n_envs

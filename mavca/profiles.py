@@ -302,6 +302,10 @@ class WarmStartArgs(_Section):
     bc_weight: float
     """weight of the behaviour-cloning term in SAC's actor loss while fine-tuning, on the warm
     start's expert-labelled states (mavca.train.BCRegularizedSAC; 0: plain SAC)"""
+    privileged_critic: bool
+    """while fine-tuning, the critic reads the true depth grid and the state instead of the
+    encoder's grid and the state (an asymmetric actor-critic; mavca.policy.PrivilegedCriticPolicy);
+    the actor, and so the deployed policy, still sees only the encoder's features"""
     workers: int
     """processes that fly the warm-start episodes"""
     refit_epochs: int

@@ -50,6 +50,7 @@ from mavca.policy import (
     EXTRACTORS,
     DepthEncoder,
     PretrainedEncoderExtractor,
+    PrivilegedCriticPolicy,
     SharedEncoderSACPolicy,
     load_depth_encoder,
 )
@@ -58,6 +59,7 @@ from mavca.profiles import PROFILE_NAMES, Profile, ProfileSource, load_profile, 
 from mavca.vecenv import EncodeObservations, encode_batch, held_out_worlds, make_vec_env
 
 MAVCA_ENV = "mavca/Teleop-v0"
+STATE_DIM = 12  # the observation's state vector: e_p, e_v, v, a (mavca.envs)
 
 
 # --- Models ------------------------------------------------------------------------------
@@ -249,6 +251,8 @@ class Controller:
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         if self.encoder is not None:
             obs = encode_batch(self.encoder, obs["image"][None], obs["state"][None])[0]
+            # a privileged critic's columns follow the features; the actor does not read them
+            obs = np.pad(obs, (0, self.model.observation_space.shape[0] - len(obs)))
         return self.model.predict(obs, deterministic=True)[0]
 
 
@@ -418,6 +422,7 @@ ADDED_KEYS = {
     "pretrain.near_weight": 0.0,
     "warm_start.refit_epochs": 0,
     "warm_start.refit_round_epochs": 0,
+    "warm_start.privileged_critic": False,
 }
 
 
@@ -519,13 +524,19 @@ def train(
     write_atomic(out_dir / "profile.yaml", yaml.safe_dump(profile.to_dict(), sort_keys=False))
     th.set_num_threads(profile.torch_threads)
 
-    venv = make_vec_env(profile)
-    image_space = venv.observation_space
+    privileged = privileged_critic(profile)
+    venv = make_vec_env(profile, **({"with_depth": True} if privileged else {}))
+    image_space = (
+        spaces.Dict({k: v for k, v in venv.observation_space.spaces.items() if k != "depth"})
+        if isinstance(venv.observation_space, spaces.Dict)
+        else venv.observation_space
+    )
     pretrained = profile.pretrained
     if latest is None:  # before anything big is allocated or computed
         space = image_space
         if pretrained:
             dim = profile.pretrain.embed_dim + image_space["state"].shape[0]
+            dim += int(np.prod(profile.pretrain.grid)) if privileged else 0
             space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         s = profile.sac
         needed = replay_buffer_bytes(
@@ -544,7 +555,8 @@ def train(
         elif not encoder_path.is_file():
             pretrain_encoder(profile, encoder_path, progress=progress_bar)
         encoder = load_depth_encoder(encoder_path)
-        venv = EncodeObservations(venv, encoder)
+        true_grid = (tuple(profile.pretrain.grid), profile.pretrain.depth_max)
+        venv = EncodeObservations(venv, encoder, true_grid if privileged else None)
     if latest is not None:
         model = _load_checkpoint(ckpt_dir, latest, venv, profile)
     else:
@@ -600,7 +612,7 @@ def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
         )
     from mavca.imitation import fill_replay_buffer
 
-    n = fill_replay_buffer(model, out_dir / "transitions.npz")
+    n = fill_replay_buffer(model, out_dir / "transitions.npz", privileged_critic(profile))
     print(f"[train] warm start: actor loaded, {n} transitions in the replay buffer", flush=True)
     fit_critic(model, profile.warm_start.critic_warmup_steps)
 
@@ -676,8 +688,33 @@ def model_class(profile: Profile) -> type[SAC]:
     return BCRegularizedSAC if ws is not None and ws.bc_weight > 0 else SAC
 
 
+def privileged_critic(profile: Profile) -> bool:
+    """Whether fine-tuning uses a critic on the true depth grid (`warm_start.privileged_critic`;
+    a warm start implies the frozen encoder whose target that grid is)."""
+    return profile.warm_start is not None and profile.warm_start.privileged_critic
+
+
+def feature_columns(profile: Profile) -> tuple[list[int], list[int]]:
+    """(actor, critic) columns of a privileged observation [embedding, state, true grid]: the
+    actor reads [embedding, state], the critic [true grid, state]."""
+    embed, n_grid = profile.pretrain.embed_dim, int(np.prod(profile.pretrain.grid))
+    state = list(range(embed, embed + STATE_DIM))
+    grid = list(range(embed + STATE_DIM, embed + STATE_DIM + n_grid))
+    return list(range(embed)) + state, grid + state
+
+
 def _new_model(profile: Profile, venv: VecEnv) -> SAC:
-    if profile.pretrained:
+    if profile.pretrained and privileged_critic(profile):
+        actor_columns, critic_columns = feature_columns(profile)
+        policy, kwargs = (
+            PrivilegedCriticPolicy,
+            {
+                "net_arch": list(profile.policy.net_arch),
+                "actor_columns": actor_columns,
+                "critic_columns": critic_columns,
+            },
+        )
+    elif profile.pretrained:
         policy, kwargs = "MlpPolicy", {"net_arch": list(profile.policy.net_arch)}
     else:
         policy, kwargs = pixel_policy(profile)

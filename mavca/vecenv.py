@@ -4,6 +4,7 @@ during training, and the wrapper that feeds SAC a frozen encoder's features inst
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -23,10 +24,12 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
     return Monitor(gym.make(env_id, **kwargs))
 
 
-def make_vec_env(profile: Profile, n_envs: int | None = None) -> VecEnv:
-    """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc"."""
+def make_vec_env(profile: Profile, n_envs: int | None = None, **overrides: Any) -> VecEnv:
+    """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc";
+    `overrides` go to every env's constructor (e.g. with_depth=True)."""
     n = profile.env.n_envs if n_envs is None else n_envs
-    fns = [functools.partial(make_env, profile.env.id, profile.env.gym_kwargs()) for _ in range(n)]
+    kwargs = profile.env.gym_kwargs(**overrides)
+    fns = [functools.partial(make_env, profile.env.id, kwargs) for _ in range(n)]
     if n > 1 and profile.env.vec_env == "subproc":
         return SubprocVecEnv(fns)
     return DummyVecEnv(fns)
@@ -43,16 +46,39 @@ def held_out_worlds(n: int, first_seed: int) -> list[World]:
 
 
 class EncodeObservations(VecEnvWrapper):
-    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32)."""
+    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32).
 
-    def __init__(self, venv: VecEnv, encoder: DepthEncoder) -> None:
+    With `true_grid` = (grid, depth_max) the envs also render depth ({"image", "state",
+    "depth"}) and the true proximity grid of each frame (`mavca.pretrain.depth_targets`) is
+    appended: concat(embedding, state, true grid), the privileged columns that only the critic
+    of `mavca.policy.PrivilegedCriticPolicy` reads.
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        encoder: DepthEncoder,
+        true_grid: tuple[tuple[int, int], float] | None = None,
+    ) -> None:
         state_dim = venv.observation_space["state"].shape[0]
-        space = spaces.Box(-np.inf, np.inf, (encoder.embed_dim + state_dim,), np.float32)
+        dim = encoder.embed_dim + state_dim
+        if true_grid is not None:
+            if "depth" not in venv.observation_space.spaces:
+                raise ValueError("true_grid needs envs made with with_depth=True")
+            dim += int(np.prod(true_grid[0]))
+        space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         super().__init__(venv, observation_space=space)
         self.encoder = encoder.eval().requires_grad_(False)
+        self.true_grid = true_grid
 
     def encode(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        return encode_batch(self.encoder, obs["image"], obs["state"])
+        features = encode_batch(self.encoder, obs["image"], obs["state"])
+        if self.true_grid is None:
+            return features
+        from mavca.pretrain import depth_targets
+
+        grids = depth_targets(np.asarray(obs["depth"]), *self.true_grid)
+        return np.concatenate([features, grids.reshape(len(features), -1)], axis=1)
 
     def reset(self) -> np.ndarray:
         return self.encode(self.venv.reset())

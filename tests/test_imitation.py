@@ -28,6 +28,7 @@ WARM = {
     "log_std": -2.0,
     "critic_warmup_steps": 5,
     "bc_weight": 0.4,
+    "privileged_critic": False,
     "workers": 1,
     "refit_epochs": 0,
     "refit_round_epochs": 0,
@@ -229,3 +230,62 @@ def test_offline_features_equal_those_flown_across_episode_and_worker_ends(tmp_p
     offline = imitation._features(flown, encoder)
     assert np.allclose(offline["feature"], flown["feature"], atol=1e-5)
     assert np.allclose(offline["next_feature"], flown["next_feature"], atol=1e-5)
+
+
+def test_privileged_critic_reads_the_true_grid_and_the_actor_does_not(tmp_path):
+    """warm_start.privileged_critic: the warm start keeps every step's true depth grid, SAC's
+    replay holds [embedding, state, true grid], the critic reads the grid and the state, the
+    actor the embedding and the state; the shipped pixel policy acts on RGB + state alone."""
+    from mavca.train import feature_columns
+
+    prof = _profile(privileged_critic=True)
+    path = train(prof, tmp_path, progress_bar=False)
+    with np.load(tmp_path / "transitions.npz") as z:
+        grid, next_grid, obs = z["grid"], z["next_grid"], z["obs"]
+        ends = z["terminated"] | z["truncated"]
+    assert grid.shape == (90, 32) and next_grid.shape == grid.shape
+    assert np.all((grid >= 0) & (grid <= 1)) and grid.max() > 0
+    steps = np.flatnonzero(~ends[:-1])  # within one episode of one collection
+    assert np.allclose(next_grid[steps[:20]], grid[steps[:20] + 1])
+    demos = imitation.collect_demonstrations(prof, 60, 1, 0)
+    assert np.allclose(grid[:60], demos["target"].reshape(60, -1))
+
+    model = SAC.load(tmp_path / "checkpoints" / "best_model.zip", device="cpu")
+    actor_cols, critic_cols = feature_columns(prof)
+    n_embed = prof.pretrain.embed_dim
+    assert model.observation_space.shape == (n_embed + 12 + 32,)
+    assert critic_cols[:32] == list(range(n_embed + 12, n_embed + 44))
+    from mavca.train import latest_checkpoint
+
+    model.load_replay_buffer(
+        tmp_path / "checkpoints" / latest_checkpoint(tmp_path / "checkpoints")["buffer"]
+    )
+    replay = model.replay_buffer.observations[:, 0]  # the warm start's transitions come first
+    assert np.allclose(replay[:60], np.concatenate([obs[:60], grid[:60]], axis=1))
+    online = replay[90 : model.replay_buffer.pos, n_embed + 12 :]  # flown by SAC, true grids
+    assert len(online) > 0 and np.all((online >= 0) & (online <= 1)) and online.max() > 0
+    x = th.as_tensor(np.concatenate([obs[:8], grid[:8]], axis=1))
+    a = th.as_tensor(np.zeros((8, 3), np.float32))
+    with th.no_grad():
+        act = model.policy.actor(x, deterministic=True)
+        other_grid = x.clone()
+        other_grid[:, n_embed + 12 :] = 1.0 - other_grid[:, n_embed + 12 :]
+        assert th.allclose(model.policy.actor(other_grid, deterministic=True), act)
+        q = model.policy.critic(x, a)[0]
+        assert not th.allclose(model.policy.critic(other_grid, a)[0], q)
+        other_embed = x.clone()
+        other_embed[:, :n_embed] = 0.0
+        assert th.allclose(model.policy.critic(other_embed, a)[0], q)
+    pixel = SAC.load(path, device="cpu")
+    assert set(pixel.observation_space.spaces) == {"image", "state"}
+    assert _eval_rows(tmp_path)[0]["step"] in ("0", 0)
+
+
+def test_privileged_critic_needs_the_true_grids(tmp_path):
+    from mavca.train import privileged_critic
+
+    np.savez(tmp_path / "t.npz", **{k: np.zeros((2, 3)) for k in imitation.BUFFER_KEYS})
+    with pytest.raises(ValueError, match="no true depth grids"):
+        imitation.fill_replay_buffer(None, tmp_path / "t.npz", true_grid=True)
+    assert privileged_critic(_profile(privileged_critic=True))
+    assert not privileged_critic(_profile())
