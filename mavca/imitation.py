@@ -452,8 +452,8 @@ def load_labels(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         return z["obs"], z["label"]
 
 
-def fill_replay_buffer(model, path: str | Path, true_grid: bool = False) -> int:  # noqa: ANN001
-    """Add the warm start's transitions to an SB3 model's replay buffer; returns how many.
+def fill_replay_buffer(buffer, path: str | Path, true_grid: bool = False) -> int:  # noqa: ANN001
+    """Add the warm start's transitions to an SB3 replay buffer; returns how many.
     With `true_grid` each observation is followed by its true depth grid (the privileged
     columns of `mavca.vecenv.EncodeObservations`)."""
     with np.load(path) as z:
@@ -466,7 +466,6 @@ def fill_replay_buffer(model, path: str | Path, true_grid: bool = False) -> int:
         if true_grid:
             t["obs"] = np.concatenate([t["obs"], z["grid"]], axis=1)
             t["next_obs"] = np.concatenate([t["next_obs"], z["next_grid"]], axis=1)
-    buffer = model.replay_buffer
     n_envs = buffer.n_envs
     n = len(t["reward"]) // n_envs * n_envs
     for k in range(0, n, n_envs):

@@ -306,6 +306,10 @@ class WarmStartArgs(_Section):
     """while fine-tuning, the critic reads the true depth grid and the state instead of the
     encoder's grid and the state (an asymmetric actor-critic; mavca.policy.PrivilegedCriticPolicy);
     the actor, and so the deployed policy, still sees only the encoder's features"""
+    offline_fraction: float | None
+    """share of every fine-tuning minibatch drawn from the warm start's transitions, kept in a
+    buffer of their own (RLPD's symmetric sampling: 0.5; mavca.replay); null: they share SAC's
+    replay buffer and are drawn as often as any transition there"""
     workers: int
     """processes that fly the warm-start episodes"""
     refit_epochs: int
@@ -368,6 +372,11 @@ class WarmStartArgs(_Section):
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:
             raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
+        if self.offline_fraction is not None and not 0.0 <= self.offline_fraction <= 1.0:
+            raise ValueError(
+                "warm_start.offline_fraction must be in [0, 1] or null, "
+                f"got {self.offline_fraction}"
+            )
         if not self.refit_epochs >= 0:
             raise ValueError(f"warm_start.refit_epochs must be >= 0, got {self.refit_epochs}")
         if not self.refit_round_epochs >= 0:

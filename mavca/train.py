@@ -38,6 +38,7 @@ import torch as th
 import yaml
 from gymnasium import spaces
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
@@ -56,6 +57,7 @@ from mavca.policy import (
 )
 from mavca.pretrain import pretrain_encoder
 from mavca.profiles import PROFILE_NAMES, Profile, ProfileSource, load_profile, with_changes
+from mavca.replay import MixedReplayBuffer
 from mavca.vecenv import EncodeObservations, encode_batch, held_out_worlds, make_vec_env
 
 MAVCA_ENV = "mavca/Teleop-v0"
@@ -67,7 +69,12 @@ STATE_DIM = 12  # the observation's state vector: e_p, e_v, v, a (mavca.envs)
 
 def sac_kwargs(profile: Profile) -> dict:
     """SAC constructor arguments from the profile's `sac` section."""
-    s = profile.sac
+    s, ws = profile.sac, profile.warm_start
+    buffer_kwargs = {"handle_timeout_termination": False} if s.optimize_memory_usage else {}
+    mixed = {}
+    if ws is not None and ws.offline_fraction is not None:
+        buffer_kwargs["offline_fraction"] = ws.offline_fraction
+        mixed = {"replay_buffer_class": MixedReplayBuffer}
     return {
         "learning_rate": s.learning_rate,
         "buffer_size": s.buffer_size,
@@ -80,11 +87,8 @@ def sac_kwargs(profile: Profile) -> dict:
         "ent_coef": s.ent_coef,
         "target_entropy": s.target_entropy,
         "optimize_memory_usage": s.optimize_memory_usage,
-        **(
-            {"replay_buffer_kwargs": {"handle_timeout_termination": False}}
-            if s.optimize_memory_usage
-            else {}
-        ),
+        **({"replay_buffer_kwargs": buffer_kwargs} if buffer_kwargs else {}),
+        **mixed,
     }
 
 
@@ -423,6 +427,7 @@ ADDED_KEYS = {
     "warm_start.refit_epochs": 0,
     "warm_start.refit_round_epochs": 0,
     "warm_start.privileged_critic": False,
+    "warm_start.offline_fraction": None,
 }
 
 
@@ -612,7 +617,15 @@ def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
         )
     from mavca.imitation import fill_replay_buffer
 
-    n = fill_replay_buffer(model, out_dir / "transitions.npz", privileged_critic(profile))
+    path, true_grid = out_dir / "transitions.npz", privileged_critic(profile)
+    buffer = model.replay_buffer
+    if isinstance(buffer, MixedReplayBuffer):  # warm_start.offline_fraction: kept apart
+        with np.load(path) as z:
+            size = len(z["reward"]) // buffer.n_envs * buffer.n_envs
+        space, actions = buffer.observation_space, buffer.action_space
+        buffer.attach_offline(ReplayBuffer(size, space, actions, "cpu", n_envs=buffer.n_envs))
+        buffer = buffer.offline
+    n = fill_replay_buffer(buffer, path, true_grid)
     print(f"[train] warm start: actor loaded, {n} transitions in the replay buffer", flush=True)
     fit_critic(model, profile.warm_start.critic_warmup_steps)
 

@@ -82,6 +82,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
   privileged_critic: false      # true: the critic reads the true depth grid (asymmetric)
+  offline_fraction: null        # share of each SAC batch from the warm start (null: one buffer)
   workers: 2
   refit_epochs: 5               # encoder epochs on demonstrations + DAgger frames after DAgger (0: none)
   refit_round_epochs: 2         # the same between DAgger rounds, before the next is flown (0: none)
