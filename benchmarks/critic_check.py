@@ -8,6 +8,11 @@ prints: the share of states where min(Q1, Q2) ranks the expert's label above the
 and the cosine between dQ/da at the actor's action and (label - action): mean and share > 0.
 
     python benchmarks/critic_check.py RUN_DIR [--model checkpoints/best_model.zip] [--n 20000]
+        [--fit STEPS --every K]
+
+With `--fit`, the critic's fit on the warm start's transitions goes on for STEPS more
+critic-only steps (`mavca.train.fit_critic`, the actor frozen, as the warm-up before SAC), and
+the numbers are printed every K steps: does a longer warm-up make the critic worth following?
 
 MODEL is a feature-space SAC model of the run (`mavca.train` saves checkpoints/best_model.zip,
 which is the warm start with its warmed-up critic where step 0 was the best held-out
@@ -56,16 +61,43 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=20000)
     parser.add_argument("--min-gap", type=float, default=0.1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fit", type=int, default=0)
+    parser.add_argument("--every", type=int, default=10000)
     args = parser.parse_args()
     th.set_num_threads(1)
     model = SAC.load(args.run / args.model, device="cpu")
     with np.load(args.run / "transitions.npz") as z:
         idx = np.random.default_rng(args.seed).choice(len(z["obs"]), args.n, replace=False)
         obs, labels = z["obs"][idx], z["label"][idx]
-        if model.observation_space.shape[0] > obs.shape[1]:
+        privileged = model.observation_space.shape[0] > obs.shape[1]
+        if privileged:
             obs = np.concatenate([obs, z["grid"][idx]], axis=1)
     row = critic_agreement(model, obs, labels, args.min_gap)
-    print(f"{args.run / args.model} (step {model.num_timesteps}): {row}")
+    print(f"{args.run / args.model} (step {model.num_timesteps}): {row}", flush=True)
+    if args.fit > 0:
+        fit_more(model, args.run / "transitions.npz", privileged, obs, labels, args)
+
+
+def fit_more(
+    model: SAC, transitions: Path, privileged: bool, obs: np.ndarray, labels: np.ndarray, args
+) -> None:  # noqa: ANN001
+    """Continue the critic-only fit on every warm-start transition, checking as it goes."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from mavca.imitation import fill_replay_buffer
+    from mavca.train import fit_critic
+
+    with np.load(transitions) as z:
+        n = len(z["reward"])
+    space = model.observation_space
+    model.replay_buffer = ReplayBuffer(n, space, model.action_space, "cpu")
+    fill_replay_buffer(model.replay_buffer, transitions, privileged)
+    done = 0
+    while done < args.fit:
+        losses = fit_critic(model, min(args.every, args.fit - done))
+        done += len(losses)
+        row = critic_agreement(model, obs, labels, args.min_gap)
+        print(f"  +{done} critic steps (TD loss {np.mean(losses[-1000:]):.2f}): {row}", flush=True)
 
 
 if __name__ == "__main__":

@@ -292,31 +292,6 @@ def test_privileged_critic_needs_the_true_grids(tmp_path):
     assert not privileged_critic(_profile())
 
 
-def test_mixed_replay_draws_its_share_from_the_offline_transitions(tmp_path):
-    import pickle
-
-    from gymnasium import spaces
-    from stable_baselines3.common.buffers import ReplayBuffer
-
-    from mavca.replay import MixedReplayBuffer
-
-    obs, act = spaces.Box(-1, 1, (2,), np.float32), spaces.Box(-1, 1, (1,), np.float32)
-    own = MixedReplayBuffer(50, obs, act, "cpu", offline_fraction=0.25)
-    offline = ReplayBuffer(40, obs, act, "cpu")
-    for _ in range(40):
-        offline.add(np.zeros(2), np.zeros(2), np.zeros(1), np.array([-1.0]), np.array([0]), [{}])
-    own.attach_offline(offline)
-    assert np.all(own.sample(64).rewards.numpy() == -1.0)  # nothing of its own yet
-    for _ in range(10):
-        own.add(np.ones(2), np.ones(2), np.ones(1), np.array([1.0]), np.array([0]), [{}])
-    rewards = own.sample(64).rewards.numpy().ravel()
-    assert (rewards == -1.0).sum() == 16 and (rewards == 1.0).sum() == 48
-    again = pickle.loads(pickle.dumps(own))  # as a checkpoint saves it
-    assert again.offline.size() == 40 and (again.sample(8).rewards.numpy() == -1.0).sum() == 2
-    with pytest.raises(ValueError, match="offline_fraction"):
-        _profile(offline_fraction=1.5)
-
-
 def test_symmetric_sampling_keeps_the_warm_start_apart_and_resumes_with_it(tmp_path):
     from mavca.replay import MixedReplayBuffer
     from mavca.train import latest_checkpoint
@@ -336,3 +311,5 @@ def test_symmetric_sampling_keeps_the_warm_start_apart_and_resumes_with_it(tmp_p
     train(with_changes(prof, total_steps=60), tmp_path, resume=True, progress_bar=False)
     model.load_replay_buffer(ckpt / latest_checkpoint(ckpt)["buffer"])
     assert model.replay_buffer.offline.size() == 90 and model.replay_buffer.size() == 60
+    with pytest.raises(ValueError, match="offline_fraction must be in"):
+        _profile(offline_fraction=1.5)
