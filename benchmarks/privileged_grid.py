@@ -17,6 +17,11 @@ further held-out corridors at each evaluation speed, one noisy trial each.
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
 
+`--student-aware SCALE` labels the actor's DAgger steps with `Expert.act(obs, info,
+near=action, near_scale=SCALE)`:
+among candidates that score alike the label leans to the way round the actor already takes,
+so that the labels of similar views do not average two ways round an obstacle.
+
 `--epochs` / `--widths` change the behaviour-cloning fit (the profile's 15 epochs; the paper's
 256-128-64 heads): is the actor too small, or under-fitted? Each round goes on fitting the last
 round's actor, as the route does; `--fresh` refits a new one every round, as this script did
@@ -83,7 +88,7 @@ def actor_from_state(state: dict) -> th.nn.Module:
 def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     """(features, expert labels, episodes, successes) of n steps; the expert flies (AR(1)
     perturbed like the profile's demonstrations) when no actor is given, else with p = beta."""
-    seed, n, grid, frames, expert_args, actor_state, beta = args
+    seed, n, grid, frames, expert_args, actor_state, beta, student_aware = args
     th.set_num_threads(1)
     rng, expert = np.random.default_rng(seed), Expert(**expert_args)
     actor = None
@@ -98,13 +103,16 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
         by_expert = actor is None or rng.random() < beta
         std, noise, done = rng.uniform(*NOISE_STD), np.zeros(3), False
         while not done and len(ys) < n:
-            f, label = features(obs), expert.act(obs, info)
+            f = features(obs)
             if by_expert:
+                label = expert.act(obs, info)
                 noise = NOISE_RHO * noise + np.sqrt(1 - NOISE_RHO**2) * rng.normal(0, std, 3)
                 action = np.clip(label + noise, -1, 1)
             else:
                 with th.no_grad():
                     action = actor(th.as_tensor(f[None]))[0].numpy()
+                near = action[1:] if student_aware > 0 else None
+                label = expert.act(obs, info, near=near, near_scale=student_aware or 1.0)
             xs.append(f)
             ys.append(label)
             obs, _, terminated, truncated, info = env.step(action)
@@ -115,9 +123,11 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
     return np.array(xs), np.array(ys, dtype=np.float32), episodes, successes
 
 
-def collect_parallel(n: int, seed: int, common: tuple, actor_state=None, beta: float = 1.0):  # noqa: ANN001, ANN201
+def collect_parallel(
+    n: int, seed: int, common: tuple, actor_state=None, beta: float = 1.0, student_aware=0.0
+):  # noqa: ANN001, ANN201
     """`common`: (grid, frames, expert's arguments)."""
-    jobs = [(seed * 10 + i, n // 2, *common, actor_state, beta) for i in range(2)]
+    jobs = [(seed * 10 + i, n // 2, *common, actor_state, beta, student_aware) for i in range(2)]
     with ProcessPoolExecutor(2) as pool:
         parts = list(pool.map(collect, jobs))
     x, y = (np.concatenate([p[k] for p in parts]) for k in (0, 1))
@@ -202,6 +212,13 @@ def main() -> None:
     parser.add_argument(
         "--fresh", action="store_true", help="refit a fresh actor every round (before)"
     )
+    parser.add_argument(
+        "--student-aware",
+        type=float,
+        default=0.0,
+        metavar="SCALE",
+        help="DAgger labels lean to the actor's own way round, at this near_scale (0: off)",
+    )
     args = parser.parse_args()
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
@@ -214,7 +231,7 @@ def main() -> None:
         if actor is not None:
             state = {k: v.clone() for k, v in actor.state_dict().items()}
             xn, yn, episodes, wins = collect_parallel(
-                args.dagger_steps, r, common, state, beta=ws.beta
+                args.dagger_steps, r, common, state, beta=ws.beta, student_aware=args.student_aware
             )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
         previous = None if args.fresh else actor

@@ -72,6 +72,7 @@ EXPERT_LEVELS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # first-phase jerk levels per axis 
 EXPERT_COLLISION_COST = 1e4  # a rollout point in a blocked cell (earlier costs more)
 EXPERT_ACCEL_COST = 0.5  # terminal lateral/vertical acceleration, for a calm arrival
 EXPERT_TEMPERATURE = 2.0  # default softmin temperature over candidate scores (0: the best one)
+EXPERT_NEAR_SCALE = 1.0  # [jerk units] how far a student's action pulls a label (`near`)
 EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
 EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
@@ -288,14 +289,29 @@ class Expert:
     def reset(self, world: World) -> None:
         self.plan(world)
 
-    def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
+    def act(
+        self,
+        obs: Mapping[str, np.ndarray],
+        info: Mapping,
+        near: np.ndarray | None = None,
+        near_scale: float = EXPERT_NEAR_SCALE,
+    ) -> np.ndarray:
+        """The expert's action (`expert_action`); `near`: the student's lateral and vertical
+        jerk, to lean the label towards (by `near_scale`)."""
         del obs  # privileged: the expert reads the world, not the camera
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world, float(info["position"][0]))
         return expert_action(
-            plan, info, self.temperature, self.rollouts, self.path_gain, self.path_room
+            plan,
+            info,
+            self.temperature,
+            self.rollouts,
+            self.path_gain,
+            self.path_room,
+            near,
+            near_scale,
         )
 
 
@@ -406,6 +422,8 @@ def expert_action(
     rollouts: str = "switch",
     path_gain: float = 0.0,
     path_room: float = 0.0,
+    near: np.ndarray | None = None,
+    near_scale: float = EXPERT_NEAR_SCALE,
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
@@ -414,7 +432,10 @@ def expert_action(
     end ("track": by their distance to the plan's path); temperature 0 takes the best one.
     `path_gain` adds, for "switch" and "brake", that weight [1/m^2] times the squared distance
     of the rollouts to the plan's path to the score ("track" has EXPERT_TRACK_GAIN), counted only
-    at rollout points with at least `path_room` metres of the plan's room (0: everywhere)."""
+    at rollout points with at least `path_room` metres of the plan's room (0: everywhere).
+    `near` (the lateral and vertical jerk a student takes here) multiplies each candidate's
+    softmin weight by exp(-|first move - near|^2 / (2 near_scale^2)): among candidates that score
+    alike the label leans to the student's own way round, instead of averaging two ways."""
     check_rollouts(rollouts)
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
@@ -457,6 +478,10 @@ def expert_action(
     if temperature <= 0.0:
         first = first_moves[int(np.argmin(score))]
     else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
-        w = np.exp(-(score - score.min()) / temperature)
+        log_w = -(score - score.min()) / temperature
+        if near is not None:
+            gap = np.sum((first_moves - np.asarray(near, float)) ** 2, axis=1)
+            log_w = log_w - gap / (2.0 * near_scale**2)
+        w = np.exp(log_w - log_w.max())
         first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
     return np.array([u_x, *first], dtype=np.float32)
