@@ -236,3 +236,22 @@ def test_a_windowed_plan_sees_only_what_lies_within_reach():
     assert expert.plan(world, 6.0).ahead(np.array([6.0, 0, 0]), 9.0)[1] < -2.0
     with pytest.raises(ValueError, match="reach must be None"):
         Expert(reach=1.0)
+
+
+def test_a_student_aware_label_leans_to_the_students_way_round():
+    """A wide wall ahead, free on both sides: the plain label is one compromise; with `near`
+    (the student's own lateral/vertical jerk) it leans to the student's side, and with a very
+    wide `near_scale` it is the plain label again."""
+    shell = scenes.corridor_shell(*scenes.EMPTY_MATERIALS)
+    z, h = (paper.FLOOR_Z + scenes.CEILING_Z) / 2, paper.CORRIDOR_HEIGHT / 2
+    wall = Primitive("box", (15.0, 0.0, z), (0.2, 3.0, h))
+    world = World("wide", (*shell, wall), scenes.CORRIDOR_BOUNDS, X_MAX)
+    info = _state(world, [7.0, 0.0, 0.0], [2.0, 0.0, 0.0])
+    expert = Expert(temperature=6.0)
+    plain = expert.act({}, info)
+    left = expert.act({}, info, near=np.array([1.0, 0.0]))
+    right = expert.act({}, info, near=np.array([-1.0, 0.0]))
+    assert left[1] > plain[1] + 0.1 and right[1] < plain[1] - 0.1
+    assert left[0] == plain[0]  # the forward axis is the cascade's
+    wide = expert.act({}, info, near=np.array([1.0, 0.0]), near_scale=1e3)
+    assert np.allclose(wide, plain, atol=1e-4)
