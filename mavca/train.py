@@ -608,8 +608,9 @@ def train(
 
 def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
     """Start SAC from the warm start (mavca.imitation): its actor, its transitions in the
-    replay buffer, and a critic fitted to them (actor frozen) so that the first actor updates
-    follow a critic that has seen data."""
+    replay buffer (or in the offline part of a `MixedReplayBuffer`, `warm_start.offline_fraction`),
+    and a critic fitted to them (actor frozen) so that the first actor updates follow a critic
+    that has seen data."""
     warm = SAC.load(out_dir / "warm_model.zip", device="cpu")
     for name in ("latent_pi", "mu", "log_std"):
         getattr(model.policy.actor, name).load_state_dict(
@@ -623,7 +624,8 @@ def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
         with np.load(path) as z:
             size = len(z["reward"]) // buffer.n_envs * buffer.n_envs
         space, actions = buffer.observation_space, buffer.action_space
-        buffer.attach_offline(ReplayBuffer(size, space, actions, "cpu", n_envs=buffer.n_envs))
+        offline = ReplayBuffer(size, space, actions, buffer.device, n_envs=buffer.n_envs)
+        buffer.attach_offline(offline)
         buffer = buffer.offline
     n = fill_replay_buffer(buffer, path, true_grid)
     print(f"[train] warm start: actor loaded, {n} transitions in the replay buffer", flush=True)
