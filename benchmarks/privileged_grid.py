@@ -15,6 +15,7 @@ memory of what has left the view help? `--temperature` / `--rollouts` / `--reach
 further held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
+        [--seed 0] [--student-aware SCALE]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
 
 `--student-aware SCALE` labels the actor's DAgger steps with `Expert.act(obs, info,
@@ -213,6 +214,9 @@ def main() -> None:
         "--fresh", action="store_true", help="refit a fresh actor every round (before)"
     )
     parser.add_argument(
+        "--seed", type=int, default=0, help="another run of the route (0: the README's numbers)"
+    )
+    parser.add_argument(
         "--student-aware",
         type=float,
         default=0.0,
@@ -224,18 +228,24 @@ def main() -> None:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     grid, frames, t0 = tuple(args.grid), args.frames, time.time()
     common = (grid, frames, expert_arguments(args))
-    x, y, episodes, wins = collect_parallel(args.demo_steps, 0, common)
+    base = 1000 * args.seed  # collection and fit seeds of run 0 are 0..rounds
+    x, y, episodes, wins = collect_parallel(args.demo_steps, base, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None
     for r in range(args.rounds + 1):
         if actor is not None:
             state = {k: v.clone() for k, v in actor.state_dict().items()}
             xn, yn, episodes, wins = collect_parallel(
-                args.dagger_steps, r, common, state, beta=ws.beta, student_aware=args.student_aware
+                args.dagger_steps,
+                base + r,
+                common,
+                state,
+                beta=ws.beta,
+                student_aware=args.student_aware,
             )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
         previous = None if args.fresh else actor
-        actor, loss = fit(x, y, r, args.epochs, tuple(args.widths), previous)
+        actor, loss = fit(x, y, base + r, args.epochs, tuple(args.widths), previous)
         sr, reached = held_out(actor, grid, frames)
         print(
             f"round {r}: {len(y)} labels, BC loss {loss:.4f}, held-out SR {sr}/10 at 2 m/s, "
