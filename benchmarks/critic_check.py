@@ -79,19 +79,19 @@ def main() -> None:
 
 
 def fit_more(
-    model: SAC, transitions: Path, privileged: bool, obs: np.ndarray, labels: np.ndarray, args
-) -> None:  # noqa: ANN001
+    model: SAC,
+    transitions: Path,
+    privileged: bool,
+    obs: np.ndarray,
+    labels: np.ndarray,
+    args: argparse.Namespace,
+) -> None:
     """Continue the critic-only fit on every warm-start transition, checking as it goes."""
-    from stable_baselines3.common.buffers import ReplayBuffer
-
-    from mavca.imitation import fill_replay_buffer
+    from mavca.imitation import transitions_buffer
     from mavca.train import fit_critic
 
-    with np.load(transitions) as z:
-        n = len(z["reward"])
-    space = model.observation_space
-    model.replay_buffer = ReplayBuffer(n, space, model.action_space, "cpu")
-    fill_replay_buffer(model.replay_buffer, transitions, privileged)
+    space, actions = model.observation_space, model.action_space
+    model.replay_buffer = transitions_buffer(transitions, space, actions, true_grid=privileged)
     done = 0
     while done < args.fit:
         losses = fit_critic(model, min(args.every, args.fit - done))

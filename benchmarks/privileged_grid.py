@@ -113,7 +113,7 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
                 with th.no_grad():
                     action = actor(th.as_tensor(f[None]))[0].numpy()
                 near = action[1:] if student_aware > 0 else None
-                label = expert.act(obs, info, near=near, near_scale=student_aware or 1.0)
+                label = expert.act(obs, info, near=near, near_scale=student_aware)
             xs.append(f)
             ys.append(label)
             obs, _, terminated, truncated, info = env.step(action)

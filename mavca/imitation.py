@@ -482,6 +482,26 @@ def fill_replay_buffer(buffer, path: str | Path, true_grid: bool = False) -> int
     return n
 
 
+def transitions_buffer(
+    path: str | Path,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    device: str | th.device = "cpu",
+    n_envs: int = 1,
+    true_grid: bool = False,
+):  # noqa: ANN201 (an SB3 ReplayBuffer)
+    """A replay buffer holding the warm start's transitions alone, filled by
+    `fill_replay_buffer`: the offline part of `mavca.replay.MixedReplayBuffer`, or the data of a
+    critic fitted apart (benchmarks/critic_check.py)."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    with np.load(path) as z:
+        size = len(z["reward"])
+    buffer = ReplayBuffer(size, observation_space, action_space, device, n_envs=n_envs)
+    fill_replay_buffer(buffer, path, true_grid)
+    return buffer
+
+
 if __name__ == "__main__":
     import argparse
 

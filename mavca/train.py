@@ -38,7 +38,6 @@ import torch as th
 import yaml
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
@@ -616,18 +615,17 @@ def _apply_warm_start(model: SAC, out_dir: Path, profile: Profile) -> None:
         getattr(model.policy.actor, name).load_state_dict(
             getattr(warm.policy.actor, name).state_dict()
         )
-    from mavca.imitation import fill_replay_buffer
+    from mavca.imitation import fill_replay_buffer, transitions_buffer
 
     path, true_grid = out_dir / "transitions.npz", privileged_critic(profile)
     buffer = model.replay_buffer
     if isinstance(buffer, MixedReplayBuffer):  # warm_start.offline_fraction: kept apart
-        with np.load(path) as z:
-            size = len(z["reward"]) // buffer.n_envs * buffer.n_envs
         space, actions = buffer.observation_space, buffer.action_space
-        offline = ReplayBuffer(size, space, actions, buffer.device, n_envs=buffer.n_envs)
+        offline = transitions_buffer(path, space, actions, buffer.device, buffer.n_envs, true_grid)
         buffer.attach_offline(offline)
-        buffer = buffer.offline
-    n = fill_replay_buffer(buffer, path, true_grid)
+        n = offline.size() * offline.n_envs
+    else:
+        n = fill_replay_buffer(buffer, path, true_grid)
     print(f"[train] warm start: actor loaded, {n} transitions in the replay buffer", flush=True)
     fit_critic(model, profile.warm_start.critic_warmup_steps)
 

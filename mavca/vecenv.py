@@ -14,6 +14,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 from mavca.policy import DepthEncoder, to_nchw
+from mavca.pretrain import depth_targets
 from mavca.profiles import Profile
 from mavca.worlds import World, make_world
 
@@ -75,8 +76,6 @@ class EncodeObservations(VecEnvWrapper):
         features = encode_batch(self.encoder, obs["image"], obs["state"])
         if self.true_grid is None:
             return features
-        from mavca.pretrain import depth_targets
-
         grids = depth_targets(np.asarray(obs["depth"]), *self.true_grid)
         return np.concatenate([features, grids.reshape(len(features), -1)], axis=1)
 
