@@ -49,6 +49,7 @@ from mavca.worlds import make_world
 
 CPU = load_profile("cpu")  # image size, depth range and demonstration noise of the cpu route
 IMAGE_SIZE, DEPTH_MAX = tuple(CPU.env.image_size), CPU.pretrain.depth_max
+CRASH_STEPS = 10  # 2 s at 5 Hz: the steps before a collision that --crash-weight weighs
 SPEEDS, NOISE_STD, NOISE_RHO = (
     CPU.warm_start.speeds,
     CPU.warm_start.noise_std,
@@ -86,22 +87,25 @@ def actor_from_state(state: dict) -> th.nn.Module:
     return actor.eval()
 
 
-def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """(features, expert labels, episodes, successes) of n steps; the expert flies (AR(1)
-    perturbed like the profile's demonstrations) when no actor is given, else with p = beta."""
+def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int, np.ndarray]:
+    """(features, expert labels, episodes, successes, crash flags) of n steps; the expert flies
+    (AR(1) perturbed like the profile's demonstrations) when no actor is given, else with
+    p = beta. A step's crash flag: it is one of the last CRASH_STEPS of an episode the actor
+    flew into a collision."""
     seed, n, grid, frames, expert_args, actor_state, beta, student_aware = args
     th.set_num_threads(1)
     rng, expert = np.random.default_rng(seed), Expert(**expert_args)
     actor = None
     if actor_state is not None:
         actor = actor_from_state(actor_state)
-    xs, ys, episodes, successes = [], [], 0, 0
+    xs, ys, crash, episodes, successes = [], [], [], 0, 0
     while len(ys) < n:
         env = TeleopEnv(v_d=float(rng.uniform(*SPEEDS)), image_size=IMAGE_SIZE, with_depth=True)
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         expert.reset(info["world"])
         features = Features(grid, frames)
         by_expert = actor is None or rng.random() < beta
+        first = len(ys)
         std, noise, done = rng.uniform(*NOISE_STD), np.zeros(3), False
         while not done and len(ys) < n:
             f = features(obs)
@@ -120,8 +124,12 @@ def collect(args: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
             done = terminated or truncated
         episodes += 1
         successes += int(done and not terminated)
+        flags = np.zeros(len(ys) - first, bool)
+        if terminated and not by_expert and info.get("collision", False):
+            flags[-CRASH_STEPS:] = True
+        crash.append(flags)
         env.close()
-    return np.array(xs), np.array(ys, dtype=np.float32), episodes, successes
+    return np.array(xs), np.array(ys, dtype=np.float32), episodes, successes, np.concatenate(crash)
 
 
 def collect_parallel(
@@ -131,8 +139,8 @@ def collect_parallel(
     jobs = [(seed * 10 + i, n // 2, *common, actor_state, beta, student_aware) for i in range(2)]
     with ProcessPoolExecutor(2) as pool:
         parts = list(pool.map(collect, jobs))
-    x, y = (np.concatenate([p[k] for p in parts]) for k in (0, 1))
-    return x, y, sum(p[2] for p in parts), sum(p[3] for p in parts)
+    x, y, crash = (np.concatenate([p[k] for p in parts]) for k in (0, 1, 4))
+    return x, y, sum(p[2] for p in parts), sum(p[3] for p in parts), crash
 
 
 def fit(
@@ -142,23 +150,31 @@ def fit(
     epochs: int = 15,
     widths: tuple[int, ...] = (256, 128, 64),
     actor: th.nn.Module | None = None,
+    weight: np.ndarray | None = None,
 ) -> tuple[th.nn.Module, float]:
     """MSE on the expert's labels, Adam 1e-3, batch 256, as `imitation.fit_actor`: continues
-    `actor` (the route goes on fitting one actor round after round) or starts a fresh one.
-    Returns (actor, mean loss of the last epoch)."""
+    `actor` (the route goes on fitting one actor round after round) or starts a fresh one;
+    `weight`, one per sample, weighs each sample's squared error (a minibatch's loss is its
+    weighted mean). Returns (actor, mean unweighted loss of the last epoch)."""
     th.manual_seed(seed)
     model = mlp(x.shape[1], widths) if actor is None else actor.train()
     xt, yt = th.as_tensor(x), th.as_tensor(y)
+    wt = None if weight is None else th.as_tensor(weight, dtype=th.float32)
     opt = th.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(epochs):
         order, total = th.randperm(len(xt)), 0.0
         for k in range(0, len(xt), 256):
             idx = order[k : k + 256]
-            loss = th.nn.functional.mse_loss(model(xt[idx]), yt[idx])
+            out = model(xt[idx])
+            if wt is None:
+                loss = th.nn.functional.mse_loss(out, yt[idx])
+            else:
+                err = ((out - yt[idx]) ** 2).mean(dim=1)
+                loss = (wt[idx] * err).sum() / wt[idx].sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
+            total += th.nn.functional.mse_loss(out, yt[idx]).item() * len(idx)
     return model.eval(), total / len(xt)
 
 
@@ -223,19 +239,33 @@ def main() -> None:
         metavar="SCALE",
         help="DAgger labels lean to the actor's own way round, at this near_scale (0: off)",
     )
+    parser.add_argument(
+        "--near-weight",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="weigh each label by 1 + K * the nearest proximity of its true grid (0: off)",
+    )
+    parser.add_argument(
+        "--crash-weight",
+        type=float,
+        default=1.0,
+        metavar="W",
+        help="weigh the labels of the actor's last CRASH_STEPS before a collision by W",
+    )
     args = parser.parse_args()
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     grid, frames, t0 = tuple(args.grid), args.frames, time.time()
     common = (grid, frames, expert_arguments(args))
     base = 1000 * args.seed  # collection and fit seeds of run 0 are 0..rounds
-    x, y, episodes, wins = collect_parallel(args.demo_steps, base, common)
+    x, y, episodes, wins, crash = collect_parallel(args.demo_steps, base, common)
     print(f"demonstrations: {len(y)} steps, {wins}/{episodes} episodes succeeded", flush=True)
     actor = None
     for r in range(args.rounds + 1):
         if actor is not None:
             state = {k: v.clone() for k, v in actor.state_dict().items()}
-            xn, yn, episodes, wins = collect_parallel(
+            xn, yn, episodes, wins, crashn = collect_parallel(
                 args.dagger_steps,
                 base + r,
                 common,
@@ -244,11 +274,17 @@ def main() -> None:
                 student_aware=args.student_aware,
             )
             x, y = np.concatenate([x, xn]), np.concatenate([y, yn])
+            crash = np.concatenate([crash, crashn])
         previous = None if args.fresh else actor
-        actor, loss = fit(x, y, base + r, args.epochs, tuple(args.widths), previous)
+        weight = None
+        if args.near_weight > 0 or args.crash_weight != 1.0:
+            nearest = x[:, : grid[0] * grid[1]].max(axis=1)  # the newest grid's nearest cell
+            weight = (1 + args.near_weight * nearest) * np.where(crash, args.crash_weight, 1.0)
+        actor, loss = fit(x, y, base + r, args.epochs, tuple(args.widths), previous, weight)
         sr, reached = held_out(actor, grid, frames)
         print(
-            f"round {r}: {len(y)} labels, BC loss {loss:.4f}, held-out SR {sr}/10 at 2 m/s, "
+            f"round {r}: {len(y)} labels ({int(crash.sum())} before a crash), BC loss "
+            f"{loss:.4f}, held-out SR {sr}/10 at 2 m/s, "
             f"x reached {reached} "
             f"({time.time() - t0:.0f} s)",
             flush=True,
