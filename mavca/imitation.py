@@ -177,11 +177,14 @@ def fit_actor(
     learning_rate: float,
     seed: int = 0,
     loss_fn=th.nn.functional.mse_loss,  # noqa: ANN001
+    weights: np.ndarray | None = None,
 ) -> list[float]:
     """Regression of the squashed mean on the expert's actions (MSE unless `loss_fn` says
-    otherwise); returns the epoch losses."""
+    otherwise); `weights` (one per sample, MSE only) make each minibatch's loss the weighted
+    mean of its samples' squared errors. Returns the epoch losses (unweighted)."""
     th.manual_seed(seed)
     x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
+    w = None if weights is None else th.as_tensor(weights, dtype=th.float32)
     opt = th.optim.Adam(actor.parameters(), lr=learning_rate)
     gen = th.Generator().manual_seed(seed)
     losses = []
@@ -190,11 +193,16 @@ def fit_actor(
         total = 0.0
         for k in range(0, len(x), batch_size):
             idx = order[k : k + batch_size]
-            loss = loss_fn(actor(x[idx]), y[idx])
+            out = actor(x[idx])
+            if w is None:
+                loss = loss_fn(out, y[idx])
+            else:
+                err = ((out - y[idx]) ** 2).mean(dim=1)
+                loss = (w[idx] * err).sum() / w[idx].sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
+            total += (loss if w is None else err.mean()).item() * len(idx)
         losses.append(total / len(x))
     return losses
 
@@ -243,7 +251,7 @@ def warm_start(
     log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
     refit = ws.refit_epochs > 0 or ws.refit_round_epochs > 0
-    keep = refit or ws.privileged_critic  # frames and depth targets of every round
+    keep = refit or ws.privileged_critic or ws.bc_near_weight > 0  # frames and depth targets
     rounds = [_flown(demos, encoder, keep_frames=keep)]
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
@@ -338,7 +346,13 @@ def _next_values(values: np.ndarray, end_values: np.ndarray, ends: np.ndarray) -
 
 
 def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa: ANN001
-    """One behaviour-cloning fit of the actor on every round's features and expert labels."""
+    """One behaviour-cloning fit of the actor on every round's features and expert labels;
+    with `bc_near_weight` K each label weighs 1 + K * the nearest proximity of its frame's true
+    depth grid, so that the decisions near obstacles, a small share of the flights, count more."""
+    weights = None
+    if ws.bc_near_weight > 0:
+        nearest = np.concatenate([d["target"].reshape(len(d["target"]), -1).max(1) for d in rounds])
+        weights = 1.0 + ws.bc_near_weight * nearest
     losses = fit_actor(
         actor,
         np.concatenate([d["feature"] for d in rounds]),
@@ -347,6 +361,7 @@ def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa
         ws.bc_batch_size,
         ws.bc_learning_rate,
         seed=seed,
+        weights=weights,
     )
     return {"samples": int(sum(len(d["action"]) for d in rounds)), "bc_loss": losses[-1]}
 

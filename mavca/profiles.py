@@ -295,6 +295,9 @@ class WarmStartArgs(_Section):
     """minibatch of the fit"""
     bc_learning_rate: float
     """Adam learning rate of the fit"""
+    bc_near_weight: float
+    """each label of the fit weighs 1 + this * the nearest proximity (1 - d / depth_max) of its
+    frame's true depth grid, so that decisions near obstacles count more (0: plain MSE)"""
     log_std: float
     """the actor's log std after the fit (state-independent), where SAC starts from"""
     critic_warmup_steps: int
@@ -370,6 +373,8 @@ class WarmStartArgs(_Section):
         check_path_room(self.expert_path_room, "warm_start.expert_path_room")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
+        if not self.bc_near_weight >= 0.0:
+            raise ValueError(f"warm_start.bc_near_weight must be >= 0, got {self.bc_near_weight}")
         if not self.bc_weight >= 0.0:
             raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
         if self.offline_fraction is not None and not 0.0 <= self.offline_fraction <= 1.0:

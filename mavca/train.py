@@ -427,6 +427,7 @@ ADDED_KEYS = {
     "warm_start.refit_round_epochs": 0,
     "warm_start.privileged_critic": False,
     "warm_start.offline_fraction": None,
+    "warm_start.bc_near_weight": 0.0,
 }
 
 

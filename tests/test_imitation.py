@@ -30,6 +30,7 @@ WARM = {
     "bc_weight": 0.4,
     "privileged_critic": False,
     "offline_fraction": None,
+    "bc_near_weight": 0.0,
     "workers": 1,
     "refit_epochs": 0,
     "refit_round_epochs": 0,
@@ -83,6 +84,43 @@ def test_fit_actor_reduces_the_imitation_error():
     with th.no_grad():
         sb3 = model.policy.actor(th.as_tensor(x[:4]), deterministic=True)  # squashed, in [-1, 1]
         assert th.allclose(actor(th.as_tensor(x[:4])), sb3)
+
+
+def test_weighted_fit_settles_on_the_weighted_mean_of_conflicting_labels():
+    """One input, labels +0.5 (weight 3) and -0.5 (weight 1): the weighted MSE's minimiser is
+    their weighted mean, 0.25; unweighted it is 0."""
+    x = np.zeros((256, 3), np.float32)
+    y = np.where(np.arange(256)[:, None] % 2 == 0, 0.5, -0.5).astype(np.float32)
+    weights = np.where(np.arange(256) % 2 == 0, 3.0, 1.0)
+    for w, expected in ((weights, 0.25), (None, 0.0)):
+        model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=1)
+        actor = imitation.Actor(model.policy.actor)
+        imitation.fit_actor(actor, x, y, 60, 64, 1e-2, weights=w)
+        with th.no_grad():
+            out = actor(th.as_tensor(x[:1])).item()
+        assert out == pytest.approx(expected, abs=0.03)
+    with pytest.raises(ValueError, match="bc_near_weight must be >= 0"):
+        _profile(bc_near_weight=-1.0)
+
+
+def test_warm_start_weighs_the_labels_near_obstacles(tmp_path):
+    from mavca.imitation import warm_start
+
+    calls = []
+    fit = imitation.fit_actor
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs.get("weights"))
+        return fit(*args, **kwargs)
+
+    imitation.fit_actor = spy
+    try:
+        warm_start(_profile(bc_near_weight=4.0), tmp_path, log=lambda *_: None)
+    finally:
+        imitation.fit_actor = fit
+    assert [len(w) for w in calls] == [60, 90]  # demonstrations, then + one DAgger round
+    assert all(1.0 <= w.min() and w.max() <= 5.0 for w in calls)
+    assert calls[1].max() > calls[1].min()  # the nearest obstacle differs between frames
 
 
 def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):

@@ -78,6 +78,7 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   bc_epochs: 15
   bc_batch_size: 256
   bc_learning_rate: 1.0e-3
+  bc_near_weight: 0.0           # label weight 1 + this * the frame's nearest true proximity (0: MSE)
   log_std: -2.0                 # SAC starts from a narrow policy around the fitted mean
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
