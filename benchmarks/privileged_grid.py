@@ -15,13 +15,17 @@ memory of what has left the view help? `--temperature` / `--rollouts` / `--reach
 further held-out corridors at each evaluation speed, one noisy trial each.
 
     python benchmarks/privileged_grid.py [--grid 9 16] [--rounds 5] [--frames 1] [--worlds 0]
-        [--seed 0] [--student-aware SCALE]
+        [--seed 0] [--student-aware SCALE] [--near-weight K] [--crash-weight W]
         [--demo-steps 30000] [--dagger-steps 15000] [--epochs 15] [--widths 256 128 64]
 
 `--student-aware SCALE` labels the actor's DAgger steps with `Expert.act(obs, info,
 near=action, near_scale=SCALE)`:
 among candidates that score alike the label leans to the way round the actor already takes,
 so that the labels of similar views do not average two ways round an obstacle.
+
+`--near-weight K` weighs each label of every fit by 1 + K * the nearest proximity of its true
+grid (as `warm_start.bc_near_weight` in the route); `--crash-weight W` weighs by W the labels of
+the actor's last CRASH_STEPS (2 s) before each of its DAgger collisions.
 
 `--epochs` / `--widths` change the behaviour-cloning fit (the profile's 15 epochs; the paper's
 256-128-64 heads): is the actor too small, or under-fitted? Each round goes on fitting the last
@@ -43,6 +47,7 @@ from held_out_check import FIRST_SEED as FURTHER_SEED  # benchmarks/, beside thi
 from mavca import paper
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
+from mavca.imitation import weighted_mse
 from mavca.pretrain import depth_targets
 from mavca.profiles import load_profile
 from mavca.worlds import make_world
@@ -166,15 +171,12 @@ def fit(
         for k in range(0, len(xt), 256):
             idx = order[k : k + 256]
             out = model(xt[idx])
-            if wt is None:
-                loss = th.nn.functional.mse_loss(out, yt[idx])
-            else:
-                err = ((out - yt[idx]) ** 2).mean(dim=1)
-                loss = (wt[idx] * err).sum() / wt[idx].sum()
+            mse = th.nn.functional.mse_loss(out, yt[idx])
+            loss = mse if wt is None else weighted_mse(out, yt[idx], wt[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += th.nn.functional.mse_loss(out, yt[idx]).item() * len(idx)
+            total += mse.item() * len(idx)
     return model.eval(), total / len(xt)
 
 

@@ -168,6 +168,12 @@ class Actor(th.nn.Module):
         return th.tanh(self.mu(self.latent_pi(features)))
 
 
+def weighted_mse(pred: th.Tensor, target: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """The weighted mean over samples of each sample's mean squared error."""
+    err = ((pred - target) ** 2).mean(dim=1)
+    return (weights * err).sum() / weights.sum()
+
+
 def fit_actor(
     actor: Actor,
     features: np.ndarray,
@@ -182,6 +188,8 @@ def fit_actor(
     """Regression of the squashed mean on the expert's actions (MSE unless `loss_fn` says
     otherwise); `weights` (one per sample, MSE only) make each minibatch's loss the weighted
     mean of its samples' squared errors. Returns the epoch losses (unweighted)."""
+    if weights is not None and loss_fn is not th.nn.functional.mse_loss:
+        raise ValueError("fit_actor: weights apply to the MSE loss only")
     th.manual_seed(seed)
     x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
     w = None if weights is None else th.as_tensor(weights, dtype=th.float32)
@@ -194,15 +202,11 @@ def fit_actor(
         for k in range(0, len(x), batch_size):
             idx = order[k : k + batch_size]
             out = actor(x[idx])
-            if w is None:
-                loss = loss_fn(out, y[idx])
-            else:
-                err = ((out - y[idx]) ** 2).mean(dim=1)
-                loss = (w[idx] * err).sum() / w[idx].sum()
+            loss = loss_fn(out, y[idx]) if w is None else weighted_mse(out, y[idx], w[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += (loss if w is None else err.mean()).item() * len(idx)
+            total += (loss if w is None else loss_fn(out, y[idx])).item() * len(idx)
         losses.append(total / len(x))
     return losses
 

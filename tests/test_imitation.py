@@ -101,6 +101,9 @@ def test_weighted_fit_settles_on_the_weighted_mean_of_conflicting_labels():
         assert out == pytest.approx(expected, abs=0.03)
     with pytest.raises(ValueError, match="bc_near_weight must be >= 0"):
         _profile(bc_near_weight=-1.0)
+    with pytest.raises(ValueError, match="MSE loss only"):
+        l1 = th.nn.functional.l1_loss
+        imitation.fit_actor(actor, x, y, 1, 64, 1e-2, loss_fn=l1, weights=weights)
 
 
 def test_warm_start_weighs_the_labels_near_obstacles(tmp_path):
