@@ -106,9 +106,7 @@ def test_weighted_fit_settles_on_the_weighted_mean_of_conflicting_labels():
         imitation.fit_actor(actor, x, y, 1, 64, 1e-2, loss_fn=l1, weights=weights)
 
 
-def test_warm_start_weighs_the_labels_near_obstacles(tmp_path):
-    from mavca.imitation import warm_start
-
+def test_warm_start_weighs_the_labels_near_obstacles(tmp_path, monkeypatch):
     calls = []
     fit = imitation.fit_actor
 
@@ -116,11 +114,8 @@ def test_warm_start_weighs_the_labels_near_obstacles(tmp_path):
         calls.append(kwargs.get("weights"))
         return fit(*args, **kwargs)
 
-    imitation.fit_actor = spy
-    try:
-        warm_start(_profile(bc_near_weight=4.0), tmp_path, log=lambda *_: None)
-    finally:
-        imitation.fit_actor = fit
+    monkeypatch.setattr(imitation, "fit_actor", spy)
+    imitation.warm_start(_profile(bc_near_weight=4.0), tmp_path, log=lambda *_: None)
     assert [len(w) for w in calls] == [60, 90]  # demonstrations, then + one DAgger round
     assert all(1.0 <= w.min() and w.max() <= 5.0 for w in calls)
     assert calls[1].max() > calls[1].min()  # the nearest obstacle differs between frames
