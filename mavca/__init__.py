@@ -1,6 +1,7 @@
 """mavca: monocular reactive collision avoidance for MAV teleoperation (Brilli et al., ICRA 2023).
 
-Importing the package registers the gymnasium env ``mavca/Teleop-v0``. ``mavca.SCENARIOS`` lists
+Importing the package registers the gymnasium envs ``mavca/Teleop-v0`` and
+``mavca/TeleopGrid-v0`` (its depth-grid twin, natively vectorised: `mavca.gridenv`). ``mavca.SCENARIOS`` lists
 the evaluation scenarios in Table I order; ``mavca.ALL_SCENARIOS`` adds "train" and "empty".
 """
 
@@ -11,6 +12,12 @@ __version__ = "0.1.0"
 
 if "mavca/Teleop-v0" not in registry:
     register(id="mavca/Teleop-v0", entry_point="mavca.envs:TeleopEnv")
+if "mavca/TeleopGrid-v0" not in registry:
+    register(
+        id="mavca/TeleopGrid-v0",
+        entry_point="mavca.gridenv:TeleopGridEnv",
+        vector_entry_point="mavca.gridenv:TeleopGridVecEnv",
+    )
 
 
 def __getattr__(name: str):

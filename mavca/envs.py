@@ -22,6 +22,7 @@ COMMAND_VERTICAL_MAX = 1.0
 # 2-3.5 m/s). Episodes last i_max = ceil(f_s x_max / v_d) steps, so a vanishing speed would be
 # an endless episode; at 0.5 m/s a corridor takes 1800 steps (6 min of flight).
 V_D_MIN = 0.5
+RESET_OPTIONS = ("v_d",)  # keys `reset(options=...)` accepts
 
 
 class TeleopEnv(gym.Env):
@@ -74,6 +75,11 @@ class TeleopEnv(gym.Env):
     0 < v_x <= 3.5 (the paper's fastest), |v_y| <= 1.5 and |v_z| <= 1.0; anything else is a
     ValueError. It holds from the next step on and is reported as `info["v_d"]`; `reset` restores
     the constructor's command.
+
+    ## Reset options
+    `reset(options={"v_d": 3.0})` sets the requested speed (as the constructor's `v_d`, with
+    its i_max) from that episode on, without rebuilding anything; any other key is a
+    ValueError naming the valid ones (`RESET_OPTIONS`).
 
     ## Arguments
     - `scenario`: "train" (a new random corridor every reset), "empty", "TL1".."TL4",
@@ -139,47 +145,19 @@ class TeleopEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
+        self.apply_options(options)
         if not self._fixed_world:
             self.world = make_world("train", rng=self.np_random)
         elif self.world is None:
             self.world = make_world(self.scenario)
-        self._load(self.world)
-        self.i_max = paper.i_max_for(self.world.x_max, self.speed)
-
-        y_n = self.np_random.normal(0.0, paper.START_Y_STD) if self.eval_noise else 0.0
-        self.state = dynamics.hover(np.array([0.0, y_n, 0.0]))
-        self.i = 0
-        self.v_d = np.array([self.speed, 0.0, 0.0])
-        self._anchor_p, self._anchor_i = np.zeros(3), 0  # p_r and i where v_d last changed
-        self.inputs = dynamics.physical_inputs(self.state.a, self.state.R, np.zeros(3))
-        self.jerk = np.zeros(3)
-        self.collision = False
-        self.collision_point: np.ndarray | None = None
+        self._start(self.world)
         info = self._info()
         info["world"] = self.world
         return self._observation(), info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
-        action = np.asarray(action, dtype=float)
-        if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be a finite array of shape (3,), got {action!r}")
-        self.jerk = np.clip(action, -1.0, 1.0) * paper.J_MAX
-        u = self.jerk
-        if self.eval_noise:
-            u = u + self.np_random.normal(0.0, paper.JERK_NOISE_STD, size=3)
-
-        start = self.state
-        self.state, self.inputs = dynamics.step(start, u)
-        self.i += 1
-        self.collision, self.collision_point = self._collider.sweep(_sweep_points(start, u))
-
-        e_p = float(np.linalg.norm(self.state.p - self.reference))
-        deviation_exceeded = e_p > paper.E_P_MAX
-        terminated = self.collision or deviation_exceeded
-        truncated = not terminated and self.i >= self.i_max
-        reward = reward_eq8(e_p, terminated, self.i_max)
-        info = self._info()
-        return self._observation(), reward, terminated, truncated, info
+        reward, terminated, truncated = self._advance(action)
+        return self._observation(), reward, terminated, truncated, self._info()
 
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
@@ -222,7 +200,59 @@ class TeleopEnv(gym.Env):
             image_size=image_size,
         )
 
+    def apply_options(self, options: dict[str, Any] | None) -> None:
+        """`reset` options: {"v_d": speed} sets the requested speed along x (as the
+        constructor's `v_d`) from this episode on; any other key is a ValueError."""
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict such as {{'v_d': 2.0}}, got {options!r}")
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid: {RESET_OPTIONS}")
+        if "v_d" in options:
+            self.speed = check_speed(options["v_d"])
+
     # --- internals -----------------------------------------------------------------------
+    def _start(self, world: World) -> None:
+        """Begin an episode in `world`: load it, hover at the (noisy) start, restore v_d."""
+        self._load(world)
+        self.i_max = paper.i_max_for(world.x_max, self.speed)
+        y_n = self.np_random.normal(0.0, paper.START_Y_STD) if self.eval_noise else 0.0
+        self.state = dynamics.hover(np.array([0.0, y_n, 0.0]))
+        self.i = 0
+        self.v_d = np.array([self.speed, 0.0, 0.0])
+        self._anchor_p, self._anchor_i = np.zeros(3), 0  # p_r and i where v_d last changed
+        self.inputs = dynamics.physical_inputs(self.state.a, self.state.R, np.zeros(3))
+        self.jerk = np.zeros(3)
+        self.collision = False
+        self.collision_point: np.ndarray | None = None
+
+    def _advance(self, action: np.ndarray) -> tuple[float, bool, bool]:
+        """One control period under `action`: (reward, terminated, truncated)."""
+        action = np.asarray(action, dtype=float)
+        if action.shape != (3,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be a finite array of shape (3,), got {action!r}")
+        self.jerk = np.clip(action, -1.0, 1.0) * paper.J_MAX
+        u = self.jerk
+        if self.eval_noise:
+            u = u + self.np_random.normal(0.0, paper.JERK_NOISE_STD, size=3)
+
+        start = self.state
+        self.state, self.inputs = dynamics.step(start, u)
+        self.i += 1
+        self.collision, self.collision_point = self._collider.sweep(_sweep_points(start, u))
+
+        e_p = float(np.linalg.norm(self.state.p - self.reference))
+        deviation_exceeded = e_p > paper.E_P_MAX
+        terminated = self.collision or deviation_exceeded
+        truncated = not terminated and self.i >= self.i_max
+        return reward_eq8(e_p, terminated, self.i_max), terminated, truncated
+
+    def _state_vector(self) -> np.ndarray:
+        """s(t_i) of the observation: e_p, e_v, v, a (float32)."""
+        s = self.state
+        return np.concatenate([s.p - self.reference, s.v - self.v_d, s.v, s.a]).astype(np.float32)
+
     def _load(self, world: World) -> None:
         from mavca.collide import Collider
         from mavca.render import Renderer
@@ -237,9 +267,7 @@ class TeleopEnv(gym.Env):
     def _observation(self) -> dict[str, np.ndarray]:
         rgb, depth = self._renderer.render(self.state.p, self.state.R, depth=self.with_depth)
         self._frame = rgb
-        s = self.state
-        state = np.concatenate([s.p - self.reference, s.v - self.v_d, s.v, s.a])
-        obs = {"image": rgb, "state": state.astype(np.float32)}
+        obs = {"image": rgb, "state": self._state_vector()}
         if self.with_depth:
             obs["depth"] = depth
         return obs
