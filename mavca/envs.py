@@ -231,7 +231,8 @@ class TeleopEnv(gym.Env):
         """One control period under `action`: (reward, terminated, truncated)."""
         action = np.asarray(action, dtype=float)
         if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be a finite array of shape (3,), got {action!r}")
+            got = action.tolist() if action.size <= 12 else f"an array of shape {action.shape}"
+            raise ValueError(f"action must be a finite array of shape (3,), got {got}")
         self.jerk = np.clip(action, -1.0, 1.0) * paper.J_MAX
         u = self.jerk
         if self.eval_noise:

@@ -25,7 +25,7 @@ GRID = (9, 16)  # proximity grid (rows, cols): the cpu profile's depth-target gr
 DEPTH_MAX = 20.0  # depth at which proximity reaches 0 [m] (the cpu profile's depth_max)
 RAY_IMAGE = (36, 64)  # pixel rays cast per frame: the cpu profile's camera, 4 x 4 per cell
 POOL_SIZE = 8  # training corridors a vector env flies at once (at most one per sub-env)
-EPISODES_PER_CORRIDOR = 32  # episodes each pooled corridor serves before it is replaced
+REFRESH_EVERY = 128  # episode starts (over all sub-envs) between two fresh pool corridors
 
 
 class TeleopGridEnv(TeleopEnv):
@@ -122,10 +122,10 @@ def cast_grids(
     """Proximity grids (N, rows, cols) of envs flying the same scene, in one batch."""
     eyes = np.array([e.state.p for e in envs])
     rots = np.array([e.state.R for e in envs])
-    depth = raycast.cast_depth(
-        scene, camera, eyes, rots, depth_max, paper.CAMERA_NEAR, envs[0].body_fixed_camera
+    nearest = raycast.cast_cells(
+        scene, camera, eyes, rots, grid, depth_max, paper.CAMERA_NEAR, envs[0].body_fixed_camera
     )
-    return raycast.proximity_grid(depth, grid, depth_max)
+    return (1.0 - nearest / np.float32(depth_max)).astype(np.float32)
 
 
 def check_grid(
@@ -156,11 +156,12 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
     Sub-env i is a `TeleopGridEnv` (`self.envs[i]`), seeded with seed + i at the first reset.
 
     Corridor pool (scenario "train", no `world`): the sub-envs fly a pool of
-    min(N, POOL_SIZE) corridors; an episode start takes the next slot in turn, and a corridor
-    that has served EPISODES_PER_CORRIDOR episode starts is replaced, at that start, by a fresh
-    one drawn from the pool's own generator (seeded from the reset seed). Its generation runs
-    inside the step that needs it, so measured steps/s include it. With a fixed world every
-    sub-env flies that world.
+    min(N, POOL_SIZE) corridors, drawn at `reset` from the pool's own generator (seeded from
+    the reset seed). Each episode start takes the next pool slot in turn, and every
+    REFRESH_EVERY episode starts the oldest corridor is replaced by a fresh one, generated
+    inside the step that needs it (so measured steps/s include it): a corridor serves about
+    REFRESH_EVERY episodes in all, and episodes of N sub-envs lasting L steps see a fresh
+    corridor every REFRESH_EVERY L / N vector steps. With a fixed world every sub-env flies it.
 
     Info: arrays over sub-envs of "collision", "deviation_exceeded", "step" and "v_d" (N, 3).
     """
@@ -202,9 +203,9 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         self._fixed = world if world is not None else None
         if not self._pooled and self._fixed is None:
             self._fixed = make_world(scenario)
-        self._pool: list[list] = []  # [world, scene, collider, episodes served]
+        self._pool: list[tuple] = []  # (world, scene, collider), oldest first
         self._pool_rng = np.random.default_rng()
-        self._next_slot = 0
+        self._next_slot, self._starts = 0, 0
         self._done = np.zeros(self.num_envs, dtype=bool)
 
     # --- gymnasium VectorEnv API ---------------------------------------------------------
@@ -216,7 +217,9 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
             env.apply_options(options)  # validates before anything changes
         if self._pooled:
             self._pool_rng = np.random.default_rng(None if seed is None else seeds[0])
-            self._pool, self._next_slot = [], 0
+            size = min(self.num_envs, POOL_SIZE)
+            self._pool = [self._fresh_corridor() for _ in range(size)]
+            self._next_slot, self._starts = 0, 0
         elif self._fixed is not None and self.envs[0]._loaded is not self._fixed:
             shared = geometry(self._fixed)
             for env in self.envs:
@@ -284,20 +287,17 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         env._start(env.world)
 
     def _take_corridor(self) -> tuple:
-        """The next pool slot's corridor and its geometry, replaced once worn out."""
-        size = min(self.num_envs, POOL_SIZE)
-        slot = self._next_slot
-        self._next_slot = (slot + 1) % size
-        if slot == len(self._pool) or self._pool[slot][3] >= EPISODES_PER_CORRIDOR:
-            world = make_world("train", rng=self._pool_rng)
-            entry = [world, *geometry(world), 0]
-            if slot == len(self._pool):
-                self._pool.append(entry)
-            else:
-                self._pool[slot] = entry
-        entry = self._pool[slot]
-        entry[3] += 1
-        return entry[0], entry[1], entry[2]
+        """The next pool slot's (world, scene, collider); every REFRESH_EVERY calls the
+        oldest corridor is replaced first."""
+        self._starts += 1
+        if self._starts % REFRESH_EVERY == 0:
+            self._pool = self._pool[1:] + [self._fresh_corridor()]
+        self._next_slot = (self._next_slot + 1) % len(self._pool)
+        return self._pool[self._next_slot]
+
+    def _fresh_corridor(self) -> tuple:
+        world = make_world("train", rng=self._pool_rng)
+        return (world, *geometry(world))
 
     def _observations(self, index: np.ndarray | None = None) -> dict[str, np.ndarray]:
         idx = np.arange(self.num_envs) if index is None else np.asarray(index)
@@ -334,3 +334,58 @@ def _seeds(seed: int | list[int] | None, n: int) -> list[int | None]:
         raise ValueError(f"need one seed per sub-env ({n}), got {len(seeds)}")
     return seeds
 
+
+
+def sb3_vec_env(**kwargs: Any) -> Any:
+    """A `TeleopGridVecEnv` (keyword arguments as its own) behind SB3's `VecEnv` interface,
+    for `SAC("MultiInputPolicy", sb3_vec_env(num_envs=64), ...)` and PPO alike."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class SB3GridVecEnv(VecEnv):
+        """SB3's conventions over the native vector env: it resets a finished sub-env at once,
+        puts its last observation in `infos[i]["terminal_observation"]` and marks a truncation
+        with `infos[i]["TimeLimit.truncated"]`."""
+
+        def __init__(self, venv: TeleopGridVecEnv) -> None:
+            self.venv = venv
+            super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+            self._actions: np.ndarray | None = None
+
+        def reset(self) -> dict[str, np.ndarray]:
+            seed = self._seeds[0] if self._seeds else None
+            obs, _ = self.venv.reset(seed=seed, options=self._options[0] or None)
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = np.asarray(actions)
+
+        def step_wait(self):  # noqa: ANN201 (VecEnv signature)
+            obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
+            dones = terminated | truncated
+            out = [{} for _ in range(self.num_envs)]
+            for i in np.flatnonzero(dones):
+                out[i]["terminal_observation"] = infos["final_obs"][i]
+                out[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            return obs, rewards.astype(np.float32), dones, out
+
+        def close(self) -> None:
+            self.venv.close()
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list:
+            return [getattr(self.venv.envs[i], attr_name) for i in self._get_indices(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            for i in self._get_indices(indices):
+                setattr(self.venv.envs[i], attr_name, value)
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kw: Any) -> list:
+            envs = [self.venv.envs[i] for i in self._get_indices(indices)]
+            return [getattr(e, method_name)(*args, **kw) for e in envs]
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [False for _ in self._get_indices(indices)]
+
+    kwargs["autoreset_mode"] = AutoresetMode.SAME_STEP
+    return SB3GridVecEnv(TeleopGridVecEnv(**kwargs))

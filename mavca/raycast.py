@@ -144,6 +144,63 @@ def camera_axes(rotations_: np.ndarray, body_fixed: bool = True) -> tuple[np.nda
     return forward, np.cross(up, forward), up
 
 
+def cast_cells(
+    scene: Scene,
+    camera: Camera,
+    eyes: np.ndarray,
+    rotations_: np.ndarray,
+    grid: tuple[int, int],
+    depth_max: float,
+    near: float = paper.CAMERA_NEAR,
+    body_fixed: bool = True,
+) -> np.ndarray:
+    """Per cell of a (rows, cols) grid over the image, the minimum z-depth [m] over the cell's
+    pixel rays, for N cameras at eyes (N, 3) on MAVs with attitudes (N, 3, 3): the nearest
+    surface at or beyond `near`, `depth_max` where none is nearer. (N, rows, cols) float32;
+    grid = the image size gives the depth image itself."""
+    eyes = np.asarray(eyes, dtype=float).reshape(-1, 3)
+    n, (h, w), (rows, cols) = len(eyes), camera.image_size, grid
+    ch, cw = h // rows, w // cols
+    out = np.full(n * rows * cols, depth_max, np.float32)
+    f, l, u = camera_axes(rotations_, body_fixed)
+    env, prim = _visible(scene, camera, eyes, f, l, u, near, depth_max)
+    if len(env) == 0:
+        return out.reshape(n, rows, cols)
+    order = np.argsort(scene.kind[prim], kind="stable")  # tests of a kind lie together
+    env, prim = env[order], prim[order]
+    u0, u1, v0, v1 = _pixel_rects(
+        scene.lo[prim], scene.hi[prim], camera, eyes[env], f[env], l[env], u[env], near, depth_max
+    )
+    c0, c1, r0, r1 = u0 // cw, u1 // cw, v0 // ch, v1 // ch  # the rectangles in cells
+    ncols = np.where(u1 >= u0, c1 - c0 + 1, 0)
+    counts = ncols * np.where(v1 >= v0, r1 - r0 + 1, 0)
+    # Per pair, in its primitive's own frame: the eye o and the camera axes F, L, U, so that
+    # the ray of pixel k there is F + a[k] L + b[k] U. One row per component, float32.
+    # (Primitives lie in their boxes, so a ray that misses the box misses the primitive.)
+    rot_t = scene.rotation[prim].transpose(0, 2, 1)
+    per_pair = [np.einsum("mij,mj->im", rot_t, eyes[env] - scene.centre[prim])]
+    per_pair += [np.einsum("mij,mj->im", rot_t, v[env]) for v in (f, l, u)]
+    per_pair.append(scene.size[prim].T)
+    per_pair = np.concatenate(per_pair)  # (15, M): o, F, L, U, size
+    boxes = scene.kind[prim] == BOX  # their slab test takes -size - o and size - o instead
+    o, size = per_pair[0:3, boxes], per_pair[12:15, boxes]
+    per_pair[0:3, boxes], per_pair[12:15, boxes] = -size - o, size - o
+    per_pair = per_pair.astype(np.float32)
+    cell_a = camera.a32.reshape(rows, ch, cols, cw).transpose(0, 2, 1, 3).reshape(rows * cols, -1)
+    cell_b = camera.b32.reshape(rows, ch, cols, cw).transpose(0, 2, 1, 3).reshape(rows * cols, -1)
+    kinds, base = scene.kind[prim], env * (rows * cols) + r0 * cols + c0
+    ends = np.cumsum(counts)
+    per_chunk = max(1, CHUNK_TESTS // (ch * cw))
+    start = 0
+    while start < len(env):  # chunks of about CHUNK_TESTS tests stay in the CPU cache
+        stop = max(int(np.searchsorted(ends, ends[start] - counts[start] + per_chunk)), start + 1)
+        s = slice(start, stop)
+        _cast_pairs(out, cell_a, cell_b, cols, per_pair[:, s], kinds[s], base[s], ncols[s],
+                    counts[s], near, depth_max)  # fmt: skip
+        start = stop
+    return out.reshape(n, rows, cols)
+
+
 def cast_depth(
     scene: Scene,
     camera: Camera,
@@ -153,44 +210,17 @@ def cast_depth(
     near: float = paper.CAMERA_NEAR,
     body_fixed: bool = True,
 ) -> np.ndarray:
-    """z-depth images (N, H, W) [m] of N cameras at eyes (N, 3) with MAV attitudes (N, 3, 3):
-    the nearest surface at or beyond `near` along each pixel ray, `depth_max` where none is
-    nearer than that."""
-    eyes = np.asarray(eyes, dtype=float).reshape(-1, 3)
-    n, (h, w) = len(eyes), camera.image_size
-    f, l, u = camera_axes(rotations_, body_fixed)
-    depth = np.full(n * h * w, depth_max, np.float32)
-    env, prim = _visible(scene, camera, eyes, f, l, u, near, depth_max)
-    if len(env) == 0:
-        return depth.reshape(n, h, w)
-    order = np.argsort(scene.kind[prim], kind="stable")  # tests of a kind lie together
-    env, prim = env[order], prim[order]
-    u0, u1, v0, v1 = _pixel_rects(
-        scene.lo[prim], scene.hi[prim], camera, eyes[env], f[env], l[env], u[env], near, depth_max
-    )
-    nu, nv = np.maximum(u1 - u0 + 1, 0), np.maximum(v1 - v0 + 1, 0)
-    counts = nu * nv
-    # Per pair, in its primitive's own frame: the eye o and the camera axes F, L, U, so that
-    # the ray of pixel k there is F + a[k] L + b[k] U. One array per component, float32.
-    rot_t = scene.rotation[prim].transpose(0, 2, 1)
-    per_pair = [np.einsum("mij,mj->im", rot_t, eyes[env] - scene.centre[prim])]
-    per_pair += [np.einsum("mij,mj->im", rot_t, v[env]) for v in (f, l, u)]
-    per_pair.append(scene.size[prim].T)
-    per_pair = np.concatenate(per_pair).astype(np.float32)  # (15, M): o, F, L, U, size
-    kinds, base = scene.kind[prim], env * (h * w) + v0 * w + u0
-    ends = np.cumsum(counts)
-    start = 0
-    while start < len(env):  # chunks of about CHUNK_TESTS tests stay in the CPU cache
-        stop = max(int(np.searchsorted(ends, ends[start] - counts[start] + CHUNK_TESTS)), start + 1)
-        _cast_pairs(depth, camera, per_pair[:, start:stop], kinds[start:stop], base[start:stop],
-                    nu[start:stop], counts[start:stop], near, depth_max)  # fmt: skip
-        start = stop
-    return depth.reshape(n, h, w)
+    """z-depth images (N, H, W) [m], `depth_max` where nothing is nearer: `cast_cells` with
+    one cell per pixel."""
+    return cast_cells(scene, camera, eyes, rotations_, camera.image_size, depth_max, near,
+                      body_fixed)  # fmt: skip
 
 
 def _cast_pairs(
-    depth: np.ndarray,
-    camera: Camera,
+    out: np.ndarray,
+    cell_a: np.ndarray,
+    cell_b: np.ndarray,
+    cols: int,
     per_pair: np.ndarray,
     kinds: np.ndarray,
     base: np.ndarray,
@@ -199,29 +229,29 @@ def _cast_pairs(
     near: float,
     far: float,
 ) -> None:
-    """Test every ray of each pair's pixel rectangle (first pixel `base` in `depth`, `width`
-    columns, `counts` rays) against its primitive; keep the nearest hit in `depth`."""
+    """Test every pixel ray of each pair's rectangle of cells (first cell `base` in `out`,
+    `width` cells wide, `counts` cells) against its primitive; keep each cell's nearest hit."""
     total = int(counts.sum())
     if total == 0:
         return
     pair = np.repeat(np.arange(len(kinds)), counts)
     row, col = np.divmod(np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts), width[pair])
-    w = camera.image_size[1]
-    slot = base[pair] + row * w + col  # index into depth
-    pixel = slot % (w * camera.image_size[0])
-    a, b = camera.a32[pixel], camera.b32[pixel]
-    values = per_pair[:, pair]
+    slot = base[pair] + row * cols + col  # index into out
+    cell = slot % len(cell_a)
+    a, b = cell_a[cell], cell_b[cell]  # (B, rays per cell)
+    values = per_pair[:, pair, None]  # (15, B, 1)
     o = values[0:3]
-    d = values[3:6] + a * values[6:9] + b * values[9:12]
+    d = values[3:6] + a * values[6:9] + b * values[9:12]  # (3, B, rays per cell)
     size = values[12:15]
-    t = np.empty(total, np.float32)
+    t = np.empty(a.shape, np.float32)
     kinds = kinds[pair]
     for code, hit in ((BOX, _box_hits), (CYLINDER, _cylinder_hits), (SPHERE, _sphere_hits)):
         lo, hi = np.searchsorted(kinds, code, "left"), np.searchsorted(kinds, code, "right")
         if hi > lo:
             t[lo:hi] = hit(o[:, lo:hi], d[:, lo:hi], size[:, lo:hi], near)
+    t = t.min(axis=1)
     hit = t < far
-    np.minimum.at(depth, slot[hit], t[hit])
+    np.minimum.at(out, slot[hit], t[hit])
 
 
 def _visible(
@@ -251,12 +281,11 @@ def _visible(
     offsets[:, 4] -= near
     offsets[:, 5] += far
     centre, half = (scene.lo + scene.hi) / 2.0, (scene.hi - scene.lo) / 2.0
-    reach = (
-        np.einsum("pj,nkj->npk", centre, normals)
-        + np.einsum("pj,nkj->npk", half, np.abs(normals))
-        + offsets[:, None, :]
-    )
-    return np.nonzero(np.all(reach >= 0.0, axis=2))
+    flat = normals.reshape(-1, 3)
+    reach = centre @ flat.T + half @ np.abs(flat).T + offsets.reshape(-1)  # (P, N * 6)
+    inside = np.all(reach.reshape(len(centre), len(eyes), 6) >= 0.0, axis=2)
+    prim, env = np.nonzero(inside)
+    return env, prim
 
 
 def _pixel_rects(
@@ -273,8 +302,11 @@ def _pixel_rects(
     """Inclusive pixel ranges (u0, u1, v0, v1) (M,) of the rays that may meet each bounding box
     (M, 3) between near and far: the projection of the box cut by those two planes, whose
     vertices are the box corners between them and the crossings of its edges with them."""
-    rel = np.where(_CORNERS[None], hi[:, None, :], lo[:, None, :]) - eyes[:, None, :]
-    x, y, z = (np.einsum("mcj,mj->mc", rel, axis) for axis in (f, l, u))
+    rel, ext = lo - eyes, hi - lo
+    bits = _CORNERS.T.astype(float)  # (3, 8)
+    x, y, z = (
+        np.einsum("mj,mj->m", rel, axis)[:, None] + (ext * axis) @ bits for axis in (f, l, u)
+    )
     xs, ys, zs = [x], [y], [z]
     valid = [(x >= near) & (x <= far)]
     xa, xb = x[:, _EDGES[:, 0]], x[:, _EDGES[:, 1]]
@@ -301,16 +333,18 @@ def _pixel_rects(
     return tuple(out)
 
 
-def _box_hits(o: list, d: list, half: list, near: float) -> np.ndarray:
-    """Entry parameter of rays o + t d (components) into boxes [-half, half] (slab test); inf
-    if missed or entered before near."""
+def _box_hits(lower: np.ndarray, d: np.ndarray, upper: np.ndarray, near: float) -> np.ndarray:
+    """Entry parameter of rays o + t d into boxes [-half, half] (slab test), given per box
+    lower = -half - o and upper = half - o; inf if missed or entered before near. A zero ray
+    component gives +-inf, or NaN on a face plane, which fmin/fmax pass over."""
     t_in, t_out = None, None
-    for oc, dc, hc in zip(o, d, half, strict=True):
-        inv = 1.0 / np.where(dc == 0.0, TINY_DIRECTION, dc)
-        toward = np.copysign(hc, dc)
-        enter, leave = (-toward - oc) * inv, (toward - oc) * inv
-        t_in = enter if t_in is None else np.maximum(t_in, enter)
-        t_out = leave if t_out is None else np.minimum(t_out, leave)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for lo, dc, hi in zip(lower, d, upper, strict=True):
+            inv = 1.0 / dc
+            t1, t2 = lo * inv, hi * inv
+            enter, leave = np.fmin(t1, t2), np.fmax(t1, t2)
+            t_in = enter if t_in is None else np.fmax(t_in, enter)
+            t_out = leave if t_out is None else np.fmin(t_out, leave)
     return np.where((t_in <= t_out) & (t_in >= near), t_in, np.inf)
 
 
