@@ -43,11 +43,26 @@ class Primitive:
             raise ValueError(f"{self.kind} needs {n} positive size values, got {self.size}")
 
     def rotation(self) -> np.ndarray:
-        """3x3 rotation matrix, body to inertial (R = Rz(yaw) Ry(pitch) Rx(roll))."""
-        return rpy_to_matrix(*self.rpy)
+        """3x3 rotation matrix, body to inertial (R = Rz(yaw) Ry(pitch) Rx(roll)); read-only.
+
+        Computed once per primitive and kept (scene generation asks for it thousands of times
+        per corridor); the instance is frozen, so the cache cannot go stale."""
+        cached = self.__dict__.get("_rotation")
+        if cached is None:
+            cached = _read_only(rpy_to_matrix(*self.rpy))
+            self.__dict__["_rotation"] = cached  # frozen, but __dict__ is ours
+        return cached
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned bounding box (lo, hi) in the inertial frame."""
+        """Axis-aligned bounding box (lo, hi) in the inertial frame; read-only, kept like
+        `rotation`."""
+        cached = self.__dict__.get("_aabb")
+        if cached is None:
+            cached = tuple(_read_only(v) for v in self._bounding_box())
+            self.__dict__["_aabb"] = cached
+        return cached
+
+    def _bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         c = np.asarray(self.position, dtype=float)
         if self.kind == "sphere":
             r = self.size[0]
@@ -103,6 +118,11 @@ class World:
     def obstacles(self, label: str | None = None) -> list[Primitive]:
         """Primitives, optionally only those with a given label."""
         return [p for p in self.primitives if label is None or p.label == label]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
