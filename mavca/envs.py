@@ -306,10 +306,12 @@ def reward_eq8(e_p: float, failed: bool, i_max: int) -> float:
     return 0.5 - e_p / (2.0 * paper.E_P_MAX)
 
 
+_SWEEP_TIMES = np.linspace(0.0, paper.DT, paper.COLLISION_SUBSTEPS + 1)[:, None]  # [s]
+
+
 def _sweep_points(start: dynamics.MAVState, u: np.ndarray) -> np.ndarray:
     """Positions along the exact cubic path of one control period, for the swept-sphere test."""
-    ts = np.linspace(0.0, paper.DT, paper.COLLISION_SUBSTEPS + 1)[:, None]
-    return dynamics.integrate_jerk(start.p, start.v, start.a, u, ts)[0]
+    return dynamics.integrate_jerk(start.p, start.v, start.a, u, _SWEEP_TIMES)[0]
 
 
 def check_speed(v_d: float) -> float:

@@ -312,10 +312,11 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         return {"grid": grids, "state": states.reshape(len(idx), 12)}
 
     def _infos(self) -> dict[str, Any]:
-        e_p = np.array([np.linalg.norm(e.state.p - e.reference) for e in self.envs])
+        positions = np.array([e.state.p for e in self.envs])
+        references = np.array([e.reference for e in self.envs])
         info = {
             "collision": np.array([e.collision for e in self.envs], dtype=bool),
-            "deviation_exceeded": e_p > paper.E_P_MAX,
+            "deviation_exceeded": np.linalg.norm(positions - references, axis=1) > paper.E_P_MAX,
             "step": np.array([e.i for e in self.envs]),
             "v_d": np.array([e.v_d for e in self.envs]),
         }
