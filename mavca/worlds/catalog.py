@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavca import paper
-from mavca.worlds.primitives import Primitive, rpy_to_matrix
+from mavca.worlds.primitives import Primitive, cached_rotation
 
 HALF_PI = math.pi / 2
 SIGN_BOTTOM = 1.5  # hanging signs reach down to 1.5 m above the floor, i.e. to z = -0.5 [m]
@@ -560,7 +560,7 @@ def build_object(
     if scale <= 0:
         raise ValueError(f"scale must be positive, got {scale}")
     parts = _BUILDERS[type_name](float(scale), float(ceiling_z - floor_z))
-    rot = rpy_to_matrix(0.0, 0.0, yaw)
+    rot = cached_rotation(0.0, 0.0, float(yaw))
     origin = np.array([x, y, floor_z], dtype=float)
     prims = []
     for p in parts:

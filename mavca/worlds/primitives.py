@@ -6,6 +6,7 @@ all derived from this one description, never from a second copy of the scene.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,6 +14,7 @@ import numpy as np
 KINDS = ("box", "cylinder", "sphere")
 # labels of a scene's structure (not obstacles placed in it): maps draw it lightly, lanes ignore it
 STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")
+RPY_CACHE_SIZE = 4096  # orientations whose rotation matrix is kept (a corridor uses ~1000)
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,7 @@ class Primitive:
         per corridor); the instance is frozen, so the cache cannot go stale."""
         cached = self.__dict__.get("_rotation")
         if cached is None:
-            cached = _read_only(rpy_to_matrix(*self.rpy))
+            cached = cached_rotation(*self.rpy)
             self.__dict__["_rotation"] = cached  # frozen, but __dict__ is ours
         return cached
 
@@ -118,6 +120,22 @@ class World:
     def obstacles(self, label: str | None = None) -> list[Primitive]:
         """Primitives, optionally only those with a given label."""
         return [p for p in self.primitives if label is None or p.label == label]
+
+
+def cached_rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """`rpy_to_matrix`, read-only and kept for repeated angles (an object's parts share their
+    yaw: a chair's eight parts need one matrix). Keyed with the signs, as -0.0 == 0.0 but
+    their matrices differ in the sign of zero entries."""
+    key = (roll, pitch, yaw, *(math.copysign(1.0, v) for v in (roll, pitch, yaw)))
+    r = _ROTATIONS.get(key)
+    if r is None:
+        if len(_ROTATIONS) >= RPY_CACHE_SIZE:
+            _ROTATIONS.clear()
+        r = _ROTATIONS[key] = _read_only(rpy_to_matrix(roll, pitch, yaw))
+    return r
+
+
+_ROTATIONS: dict[tuple, np.ndarray] = {}
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ requested line: their geometry comes within `paper.LINE_MARGIN` of some point (x
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,9 +35,11 @@ OBJECT_CLEARANCE = 0.3  # minimum gap between the bounding boxes of two objects 
 PLACEMENT_TRIES = 200  # rejection-sampling attempts per object
 LAYOUT_TRIES = 10  # attempts at a whole corridor layout meeting the counts
 PASSAGE_GRID = 0.25  # cell size of the top-down grid of the passability check [m]
+BOX_SLACK = 1e-9  # [m] rounding allowance when a bounding box rules a primitive out (near_line)
 LINE_SAMPLE_STEP = 0.05  # spacing of the points (x, 0, 0) used to measure distance to the line [m]
 FAR_PANEL = 20.0  # panel size of the far ground ring of outdoor scenes [m]
 GROUND_RING = 60.0  # width of the ground ring around an outdoor scene's inner area [m]
+SHELL_CACHE_SIZE = 64  # corridor shells kept (~0.4 MB each), one per (floor, walls, ceiling)
 
 # Barriers and fillers of the corridors (no free lane)
 BARRIER_COUNT = (5, 7)  # barriers per corridor, inclusive range
@@ -102,6 +105,18 @@ def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
         pts = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
         best = min(best, float(p.distance(pts, signed=True).min()))
     return best
+
+
+def near_line(prims: Sequence[Primitive], x_max: float, margin: float = paper.LINE_MARGIN) -> bool:
+    """line_distance(prims, x_max) <= margin, without measuring the primitives whose bounding
+    box alone keeps them farther than margin from the line (a solid lies in its box)."""
+    for p in prims:
+        lo, hi = p.aabb()
+        if math.hypot(max(lo[1], -hi[1], 0.0), max(lo[2], -hi[2], 0.0)) > margin + BOX_SLACK:
+            continue
+        if line_distance((p,), x_max) <= margin:
+            return True
+    return False
 
 
 def _floats(values) -> tuple[float, ...]:
@@ -182,7 +197,7 @@ class Placed:
         """Whether the object comes within LINE_MARGIN of the line (cached: layouts ask often)."""
         cache = self.__dict__.setdefault("_on_line", {})  # frozen, but __dict__ is ours
         if x_max not in cache:
-            cache[x_max] = line_distance(self.prims, x_max) <= paper.LINE_MARGIN
+            cache[x_max] = near_line(self.prims, x_max)
         return cache[x_max]
 
 
@@ -297,7 +312,7 @@ def place(
         lo, hi = footprint(prims)
         if not layout.fits(lo, hi):
             continue
-        if x_max is not None and line_distance(prims, x_max) > paper.LINE_MARGIN:
+        if x_max is not None and not near_line(prims, x_max):
             continue
         item = Placed(
             t,
@@ -363,6 +378,13 @@ def _check_names(names: Sequence[str], valid: Sequence[str], what: str) -> tuple
 
 
 def corridor_shell(floor: str, walls: str, ceiling: str) -> list[Primitive]:
+    """`_corridor_shell`, kept per material triple: primitives are immutable, so worlds can
+    share them (a training corridor's ~500 panels are the same for the same materials)."""
+    return list(_corridor_shell(floor, walls, ceiling))
+
+
+@functools.lru_cache(maxsize=SHELL_CACHE_SIZE)
+def _corridor_shell(floor: str, walls: str, ceiling: str) -> tuple[Primitive, ...]:
     """Floor, ceiling, side walls and end walls of the corridor, as ~5 m panels.
 
     Floor, ceiling and side walls run under/over the end walls (x0 - t to x1 + t), which also
@@ -377,7 +399,7 @@ def corridor_shell(floor: str, walls: str, ceiling: str) -> list[Primitive]:
     prims += slab((x0 - t, y, z0), (x1 + t, y + t, z1), walls, "wall")
     prims += slab((x0 - t, -y, z0), (x0, y, z1), walls, "wall")
     prims += slab((x1, -y, z0), (x1 + t, y, z1), walls, "wall")
-    return prims
+    return tuple(prims)
 
 
 def corridor(
