@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavca import paper
-from mavca.worlds.primitives import Primitive, cached_rotation
+from mavca.worlds.primitives import Primitive, cached_rotation, rpy_to_matrix  # noqa: F401
 
 HALF_PI = math.pi / 2
 SIGN_BOTTOM = 1.5  # hanging signs reach down to 1.5 m above the floor, i.e. to z = -0.5 [m]

@@ -39,7 +39,7 @@ BOX_SLACK = 1e-9  # [m] rounding allowance when a bounding box rules a primitive
 LINE_SAMPLE_STEP = 0.05  # spacing of the points (x, 0, 0) used to measure distance to the line [m]
 FAR_PANEL = 20.0  # panel size of the far ground ring of outdoor scenes [m]
 GROUND_RING = 60.0  # width of the ground ring around an outdoor scene's inner area [m]
-SHELL_CACHE_SIZE = 64  # corridor shells kept (~0.4 MB each), one per (floor, walls, ceiling)
+SHELL_CACHE_SIZE = 256  # corridor shell slabs kept (~0.1 MB each): six per corridor material
 
 # Barriers and fillers of the corridors (no free lane)
 BARRIER_COUNT = (5, 7)  # barriers per corridor, inclusive range
@@ -378,13 +378,6 @@ def _check_names(names: Sequence[str], valid: Sequence[str], what: str) -> tuple
 
 
 def corridor_shell(floor: str, walls: str, ceiling: str) -> list[Primitive]:
-    """`_corridor_shell`, kept per material triple: primitives are immutable, so worlds can
-    share them (a training corridor's ~500 panels are the same for the same materials)."""
-    return list(_corridor_shell(floor, walls, ceiling))
-
-
-@functools.lru_cache(maxsize=SHELL_CACHE_SIZE)
-def _corridor_shell(floor: str, walls: str, ceiling: str) -> tuple[Primitive, ...]:
     """Floor, ceiling, side walls and end walls of the corridor, as ~5 m panels.
 
     Floor, ceiling and side walls run under/over the end walls (x0 - t to x1 + t), which also
@@ -393,13 +386,22 @@ def _corridor_shell(floor: str, walls: str, ceiling: str) -> tuple[Primitive, ..
     """
     t, y, x0, x1 = paper.WALL_THICKNESS, CORRIDOR_HALF_WIDTH, paper.CORRIDOR_X0, CORRIDOR_X1
     z0, z1 = paper.FLOOR_Z, CEILING_Z
-    prims = slab((x0 - t, -y - t, z0 - t), (x1 + t, y + t, z0), floor, "floor")
-    prims += slab((x0 - t, -y - t, z1), (x1 + t, y + t, z1 + t), ceiling, "ceiling")
-    prims += slab((x0 - t, -y - t, z0), (x1 + t, -y, z1), walls, "wall")
-    prims += slab((x0 - t, y, z0), (x1 + t, y + t, z1), walls, "wall")
-    prims += slab((x0 - t, -y, z0), (x0, y, z1), walls, "wall")
-    prims += slab((x1, -y, z0), (x1 + t, y, z1), walls, "wall")
-    return tuple(prims)
+    prims = _shell_slab((x0 - t, -y - t, z0 - t), (x1 + t, y + t, z0), floor, "floor")
+    prims += _shell_slab((x0 - t, -y - t, z1), (x1 + t, y + t, z1 + t), ceiling, "ceiling")
+    prims += _shell_slab((x0 - t, -y - t, z0), (x1 + t, -y, z1), walls, "wall")
+    prims += _shell_slab((x0 - t, y, z0), (x1 + t, y + t, z1), walls, "wall")
+    prims += _shell_slab((x0 - t, -y, z0), (x0, y, z1), walls, "wall")
+    prims += _shell_slab((x1, -y, z0), (x1 + t, y, z1), walls, "wall")
+    return list(prims)
+
+
+@functools.lru_cache(maxsize=SHELL_CACHE_SIZE)
+def _shell_slab(
+    lo: tuple[float, float, float], hi: tuple[float, float, float], material: str, label: str
+) -> tuple[Primitive, ...]:
+    """`slab`, kept: primitives are immutable, so corridors with the same material share the
+    panels of a shell slab (~100 each) instead of building them anew."""
+    return tuple(slab(lo, hi, material, label))
 
 
 def corridor(
