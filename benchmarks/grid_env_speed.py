@@ -54,9 +54,7 @@ def main() -> None:
     print(f"{'envs':>6} {'steps/s':>9} {'per CPU s':>10} {'env steps':>10} {'episodes':>9}")
     for n in (1, 16, 64, 256):
         r = bench_grid(n, args.seconds)
-        print(
-            f"{n:>6} {r['wall']:9.0f} {r['cpu']:10.0f} {r['env_steps']:>10} {r['episodes']:>9}"
-        )
+        print(f"{n:>6} {r['wall']:9.0f} {r['cpu']:10.0f} {r['env_steps']:>10} {r['episodes']:>9}")
     for size in ((36, 64), (144, 256)):
         r = bench("TL1", size, False, args.steps)
         print(f"Teleop-v0 {r['size']:>7} on TL1: {r['steps_per_s']:.1f} steps/s")

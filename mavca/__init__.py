@@ -1,8 +1,9 @@
 """mavca: monocular reactive collision avoidance for MAV teleoperation (Brilli et al., ICRA 2023).
 
 Importing the package registers the gymnasium envs ``mavca/Teleop-v0`` and
-``mavca/TeleopGrid-v0`` (its depth-grid twin, natively vectorised: `mavca.gridenv`). ``mavca.SCENARIOS`` lists
-the evaluation scenarios in Table I order; ``mavca.ALL_SCENARIOS`` adds "train" and "empty".
+``mavca/TeleopGrid-v0`` (its depth-grid twin, natively vectorised: `mavca.gridenv`).
+``mavca.SCENARIOS`` lists the evaluation scenarios in Table I order; ``mavca.ALL_SCENARIOS``
+adds "train" and "empty".
 """
 
 from gymnasium.envs.registration import register, registry

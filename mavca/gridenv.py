@@ -234,9 +234,10 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         actions = np.asarray(actions, dtype=float)
         if actions.shape != (self.num_envs, 3) or not np.all(np.isfinite(actions)):
+            problem = "NaN or inf" if actions.shape == (self.num_envs, 3) else "shape"
             raise ValueError(
-                f"actions must be a finite array of shape ({self.num_envs}, 3), got shape "
-                f"{actions.shape}" + ("" if actions.shape != (self.num_envs, 3) else " with NaN/inf")
+                f"actions must be a finite array of shape ({self.num_envs}, 3), got "
+                f"{problem if problem != 'shape' else f'shape {actions.shape}'}"
             )
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
@@ -334,7 +335,6 @@ def _seeds(seed: int | list[int] | None, n: int) -> list[int | None]:
     if len(seeds) != n:
         raise ValueError(f"need one seed per sub-env ({n}), got {len(seeds)}")
     return seeds
-
 
 
 def sb3_vec_env(**kwargs: Any) -> Any:

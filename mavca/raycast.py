@@ -235,7 +235,9 @@ def _cast_pairs(
     if total == 0:
         return
     pair = np.repeat(np.arange(len(kinds)), counts)
-    row, col = np.divmod(np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts), width[pair])
+    row, col = np.divmod(
+        np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts), width[pair]
+    )
     slot = base[pair] + row * cols + col  # index into out
     cell = slot % len(cell_a)
     a, b = cell_a[cell], cell_b[cell]  # (B, rays per cell)

@@ -7,7 +7,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from gymnasium.vector import AutoresetMode
 
 import mavca  # noqa: F401  (registers the envs)
 from mavca import paper, raycast
@@ -182,7 +181,9 @@ def test_make_vec_spaces_and_same_step_final_obs():
             break
     done = np.flatnonzero(terminated | truncated)
     assert len(done) and all(info["final_obs"][i]["grid"].shape == GRID for i in done)
-    assert np.all(obs["state"][done, :3] == np.array([vec.envs[i]._state_vector()[:3] for i in done]))
+    assert np.all(
+        obs["state"][done, :3] == np.array([vec.envs[i]._state_vector()[:3] for i in done])
+    )
     assert all(vec.envs[i].i == 0 for i in done)  # already reset
     assert obs in vec.observation_space
 
@@ -207,10 +208,13 @@ def test_sac_and_ppo_train_on_the_vector_env():
     from stable_baselines3 import PPO, SAC
 
     venv = sb3_vec_env(num_envs=4, world=make_world("TL1"))
-    SAC("MultiInputPolicy", venv, learning_starts=40, batch_size=16, seed=0,
-        policy_kwargs=dict(net_arch=[16, 16])).learn(200)  # fmt: skip
-    PPO("MultiInputPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0,
-        policy_kwargs=dict(net_arch=[16, 16])).learn(128)  # fmt: skip
+    sac = SAC("MultiInputPolicy", venv, learning_starts=40, batch_size=16, seed=0,
+              policy_kwargs=dict(net_arch=[16, 16]))  # fmt: skip
+    sac.learn(200)
+    ppo = PPO("MultiInputPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0,
+              policy_kwargs=dict(net_arch=[16, 16]))  # fmt: skip
+    ppo.learn(128)
+    assert sac.num_timesteps >= 200 and ppo.num_timesteps >= 128
     obs = venv.reset()
     assert obs["grid"].shape == (4, *GRID)
 
@@ -233,10 +237,9 @@ def test_reset_option_v_d_without_rebuilding():
     teleop.close()
 
 
-@pytest.mark.parametrize("make", [lambda: TeleopGridEnv(world=make_world("TL1")),
-                                  lambda: TeleopEnv(world=make_world("TL1"), image_size=RAYS)])  # fmt: skip
-def test_unknown_reset_option_names_the_valid_keys(make):
-    env = make()
+@pytest.mark.parametrize("cls", [TeleopGridEnv, TeleopEnv])
+def test_unknown_reset_option_names_the_valid_keys(cls):
+    env = cls(world=make_world("TL1"))
     with pytest.raises(ValueError, match="valid: \\('v_d',\\)") as err:
         env.reset(options={"speed": 2.0})
     assert "\n" not in str(err.value)
