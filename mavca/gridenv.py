@@ -26,6 +26,7 @@ DEPTH_MAX = 20.0  # depth at which proximity reaches 0 [m] (the cpu profile's de
 RAY_IMAGE = (36, 64)  # pixel rays cast per frame: the cpu profile's camera, 4 x 4 per cell
 POOL_SIZE = 8  # training corridors a vector env flies at once (at most one per sub-env)
 REFRESH_EVERY = 128  # episode starts (over all sub-envs) between two fresh pool corridors
+POOL_STREAM = 1  # the pool's generator is seeded (seed, POOL_STREAM): apart from sub-env 0's
 
 
 class TeleopGridEnv(TeleopEnv):
@@ -216,7 +217,8 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         for env in self.envs:
             env.apply_options(options)  # validates before anything changes
         if self._pooled:
-            self._pool_rng = np.random.default_rng(None if seed is None else seeds[0])
+            entropy = None if seed is None else (seeds[0], POOL_STREAM)
+            self._pool_rng = np.random.default_rng(entropy)
             size = min(self.num_envs, POOL_SIZE)
             self._pool = [self._fresh_corridor() for _ in range(size)]
             self._next_slot, self._starts = 0, 0
@@ -233,12 +235,10 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         self, actions: np.ndarray
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         actions = np.asarray(actions, dtype=float)
-        if actions.shape != (self.num_envs, 3) or not np.all(np.isfinite(actions)):
-            problem = "NaN or inf" if actions.shape == (self.num_envs, 3) else "shape"
-            raise ValueError(
-                f"actions must be a finite array of shape ({self.num_envs}, 3), got "
-                f"{problem if problem != 'shape' else f'shape {actions.shape}'}"
-            )
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {actions.shape}")
+        if not np.all(np.isfinite(actions)):
+            raise ValueError("actions must be finite, got NaN or inf")
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)

@@ -29,7 +29,7 @@ KIND_CODES = {"box": BOX, "cylinder": CYLINDER, "sphere": SPHERE}
 MERGE_DECIMALS = 9  # box faces closer than 1e-9 m count as the same plane when merging
 RECT_MARGIN = 1e-6  # pixels: a ray grazing a projected box edge is still tested
 CHUNK_TESTS = 16384  # ray-primitive tests per numpy pass: the temporaries stay in cache
-TINY_DIRECTION = 1e-30  # a zero ray component becomes this (slab test without 0 / 0)
+TINY_DIRECTION = 1e-30  # a zero axial ray component becomes this (cylinder caps, no 0 / 0)
 _CORNERS = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=bool)
 _EDGES = np.array([(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1])
 
