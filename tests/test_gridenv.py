@@ -205,17 +205,17 @@ def test_training_pool_refreshes_corridors():
 
 
 def test_sac_and_ppo_train_on_the_vector_env():
-    """SB3 trains on it: SAC on 120 transitions of 4 envs (gradient steps after 40), PPO on 64."""
+    """SB3 trains on it: SAC on 160 transitions of 4 envs (gradient steps after 40), PPO on 128."""
     from stable_baselines3 import PPO, SAC
 
     venv = sb3_vec_env(num_envs=4, world=make_world("TL1"))
     sac = SAC("MultiInputPolicy", venv, learning_starts=40, batch_size=16, seed=0,
               policy_kwargs=dict(net_arch=[16, 16]))  # fmt: skip
-    sac.learn(120)
-    ppo = PPO("MultiInputPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0,
+    sac.learn(160)
+    ppo = PPO("MultiInputPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0,
               policy_kwargs=dict(net_arch=[16, 16]))  # fmt: skip
-    ppo.learn(64)
-    assert sac.num_timesteps >= 120 and ppo.num_timesteps >= 64
+    ppo.learn(128)
+    assert sac.num_timesteps >= 160 and ppo.num_timesteps >= 128
     obs = venv.reset()
     assert obs["grid"].shape == (4, *GRID)
 
