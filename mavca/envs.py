@@ -144,8 +144,8 @@ class TeleopEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        self.apply_options(options)  # first: a bad option changes nothing
         super().reset(seed=seed)
-        self.apply_options(options)
         if not self._fixed_world:
             self.world = make_world("train", rng=self.np_random)
         elif self.world is None:
