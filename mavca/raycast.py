@@ -309,30 +309,42 @@ def _pixel_rects(
     x, y, z = (
         np.einsum("mj,mj->m", rel, axis)[:, None] + (ext * axis) @ bits for axis in (f, l, u)
     )
-    xs, ys, zs = [x], [y], [z]
-    valid = [(x >= near) & (x <= far)]
-    xa, xb = x[:, _EDGES[:, 0]], x[:, _EDGES[:, 1]]
-    ya, yb, za, zb = y[:, _EDGES[:, 0]], y[:, _EDGES[:, 1]], z[:, _EDGES[:, 0]], z[:, _EDGES[:, 1]]
-    for plane in (near, far):
-        crosses = (xa - plane) * (xb - plane) < 0.0
-        with np.errstate(invalid="ignore", divide="ignore"):  # only crossings are kept
-            s = (plane - xa) / (xb - xa)
-            ys.append(ya + s * (yb - ya))
-            zs.append(za + s * (zb - za))
-        xs.append(np.full_like(xa, plane))
-        valid.append(crosses)
-    x, y, z, ok = (np.concatenate(v, axis=1) for v in (xs, ys, zs, valid))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cols = camera.cx - camera.fx * y / x - 0.5  # pixel column whose centre is there
-        rows = camera.cy - camera.fy * z / x - 0.5
+    cols, rows = _project(camera, x, y, z, (x >= near) & (x <= far))
+    cut = np.flatnonzero(((x < near) | (x > far)).any(axis=1))  # boxes a plane cuts
+    if len(cut):
+        x, y, z = x[cut], y[cut], z[cut]
+        xa, xb = x[:, _EDGES[:, 0]], x[:, _EDGES[:, 1]]
+        ya, yb = y[:, _EDGES[:, 0]], y[:, _EDGES[:, 1]]
+        za, zb = z[:, _EDGES[:, 0]], z[:, _EDGES[:, 1]]
+        for plane in (near, far):
+            with np.errstate(invalid="ignore", divide="ignore"):  # only crossings are kept
+                s = (plane - xa) / (xb - xa)
+                c, r = _project(camera, np.full_like(xa, plane), ya + s * (yb - ya),
+                                za + s * (zb - za), (xa - plane) * (xb - plane) < 0.0)  # fmt: skip
+            for mine, theirs in ((cols, c), (rows, r)):
+                mine[0][cut] = np.minimum(mine[0][cut], theirs[0])
+                mine[1][cut] = np.maximum(mine[1][cut], theirs[1])
     h, w = camera.image_size
     out = []
-    for coord, size in ((cols, w), (rows, h)):
-        first = np.where(ok, coord, np.inf).min(axis=1) - RECT_MARGIN
-        last = np.where(ok, coord, -np.inf).max(axis=1) + RECT_MARGIN
+    for (first, last), size in ((cols, w), (rows, h)):
+        first, last = first - RECT_MARGIN, last + RECT_MARGIN
         out.append(np.maximum(np.ceil(np.clip(first, -1.0, size)), 0).astype(np.int64))
         out.append(np.minimum(np.floor(np.clip(last, -1.0, size)), size - 1).astype(np.int64))
     return tuple(out)
+
+
+def _project(
+    camera: Camera, x: np.ndarray, y: np.ndarray, z: np.ndarray, ok: np.ndarray
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Per row, (min, max) of the pixel column and of the pixel row (measured from pixel
+    centres) of the camera-frame points (x forward, y left, z up) where ok; +-inf if none."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cols = camera.cx - camera.fx * y / x - 0.5
+        rows = camera.cy - camera.fy * z / x - 0.5
+    return tuple(
+        (np.where(ok, c, np.inf).min(axis=1), np.where(ok, c, -np.inf).max(axis=1))
+        for c in (cols, rows)
+    )
 
 
 def _box_hits(lower: np.ndarray, d: np.ndarray, upper: np.ndarray, near: float) -> np.ndarray:
