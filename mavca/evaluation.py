@@ -91,10 +91,10 @@ class TrialSpec:
 
 # --- Validation ----------------------------------------------------------------------------
 def evaluation_scenarios() -> tuple[str, ...]:
-    """Scenarios a trial can run in: the fixed layouts of Table I plus "empty"."""
-    from mavca.worlds import SCENARIOS
+    """Scenarios a trial can run in: the fixed layouts of Table I, the hard suite and "empty"."""
+    from mavca.worlds.scenarios import HARD_SUITE, SCENARIOS
 
-    return (*SCENARIOS, "empty")
+    return (*SCENARIOS, *HARD_SUITE, "empty")
 
 
 def check_method(method: str) -> str:

@@ -39,6 +39,25 @@ _CACHE_VERSION = 1
 
 
 # --- Per-trial quantities ----------------------------------------------------------------------
+FAILURE_KINDS = ("success", "collision", "stall", "drift")
+STALL_LAG = 20.0  # a deviation failure with the MAV this far behind p_r along x is a stall [m]
+
+
+def failure_kind(trial: Mapping) -> str:
+    """How a trial ended: "success", "collision", "stall" (||e_p|| > e_p_max because the MAV
+    stopped in a local minimum and the request ran on: it ends over STALL_LAG behind p_r
+    along x) or "drift" (any other ||e_p|| > e_p_max). A time-out (i = i_max) is a success.
+
+    `trial` is a results row: collision, deviation_exceeded, steps, x_final, v_d.
+    """
+    if trial["collision"]:
+        return "collision"
+    if not trial["deviation_exceeded"]:
+        return "success"
+    lag = float(trial["v_d"]) * int(trial["steps"]) * paper.DT - float(trial["x_final"])
+    return "stall" if lag > STALL_LAG else "drift"
+
+
 def success(trial: Mapping | pd.DataFrame) -> int | pd.Series:
     """S_n: 0 if the trial collided or exceeded ||e_p|| > e_p_max, else 1.
 

@@ -15,6 +15,7 @@ from mavca.worlds.primitives import Primitive, World
 from mavca.worlds.probes import PROBES, probe_world
 
 CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
+HARD_SUITE = ("HB1", "HB2", "HB3", "HB4")
 R = paper.MAV_RADIUS
 
 
@@ -65,19 +66,40 @@ def test_objects_beyond_x_max_block_nothing():
     assert free.all()
 
 
-@pytest.mark.parametrize("name", CORRIDORS)
+@pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE)
 def test_evaluation_corridors_have_no_free_lane(name):
     _, _, free = free_lanes(make_world(name))
     assert not free.any()
 
 
-def test_no_lane_is_free_in_more_than_a_tenth_of_training_corridors():
+def test_at_most_a_tenth_of_training_corridors_has_a_free_lane():
     rng = np.random.default_rng(0)
-    counts = None
-    for _ in range(100):
-        _, _, free = free_lanes(make_world("train", rng))
-        counts = free.astype(int) if counts is None else counts + free
-    assert counts.max() <= 10
+    with_free = sum(free_lanes(make_world("train", rng))[2].any() for _ in range(100))
+    assert with_free <= 10
+
+
+def test_line_blocks_counts_separate_obstacles_on_the_line():
+    on = Primitive("box", (20.0, 0.2, 0.0), (0.5, 0.3, 0.5))  # across the line
+    touching = Primitive("box", (20.8, -0.3, 0.0), (0.5, 0.2, 0.5))  # overlaps it in x: one block
+    beside = Primitive("box", (40.0, 0.75, 0.0), (0.5, 0.2, 0.5))  # 0.55 m off: the MAV passes
+    grazing = Primitive("box", (60.0, 0.45, 0.0), (0.5, 0.2, 0.5))  # 0.25 m off: within R
+    w = _corridor_with(on, touching, beside, grazing)
+    assert scenes.line_blocks(w.primitives, w.x_max) == 2
+    assert scenes.line_blocks(w.primitives, 30.0) == 1  # beyond x_max nothing counts
+    assert scenes.line_blocks(_corridor_with().primitives, w.x_max) == 0  # walls are no block
+
+
+@pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE)
+def test_the_line_is_blocked_at_least_five_times(name):
+    w = make_world(name)
+    assert scenes.line_blocks(w.primitives, w.x_max) >= 5
+
+
+def test_training_corridors_block_the_line_at_least_five_times():
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        w = make_world("train", rng)
+        assert scenes.line_blocks(w.primitives, w.x_max) >= scenes.FURNISHED.line_blocks == 5
 
 
 def _passable(world: World) -> bool:
@@ -89,7 +111,7 @@ def _passable(world: World) -> bool:
     return labels[start] > 0 and labels[start] in goal_plane
 
 
-@pytest.mark.parametrize("name", CORRIDORS)
+@pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE)
 def test_evaluation_corridors_stay_passable_in_3d(name):
     assert _passable(make_world(name))
 
@@ -114,9 +136,13 @@ def test_barriers_close_most_of_the_section_and_leave_an_opening():
 
 def test_corridors_hold_barriers_of_their_catalog():
     train_kinds, held_out = set(barriers.TRAIN_KINDS.values()), set(barriers.HELDOUT_KINDS.values())
-    assert set(make_world("TL1").meta["barriers"]) <= train_kinds
-    assert set(make_world("TU1").meta["barriers"]) <= held_out
-    assert make_world("TL1").meta["barriers"].count("partition_wall") >= 2
+    for name in CORRIDORS + HARD_SUITE:
+        kinds = set(make_world(name).meta["barriers"])
+        assert kinds <= (train_kinds if name in ("TL1", "TL2", "TL3", "TL4", "HB1", "HB2") else held_out)
+    for name in HARD_SUITE:
+        assert 5 <= len(make_world(name).meta["barriers"]) <= 7
+    assert make_world("HB1").meta["barriers"].count("partition_wall") >= 2
+    assert make_world("HB3").meta["barriers"].count("glass_screen") >= 2
 
 
 @pytest.mark.parametrize("name", PROBES)

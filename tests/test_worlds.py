@@ -19,6 +19,7 @@ from mavca.worlds.primitives import Primitive, World  # noqa: E402
 from mavca.worlds.scenarios import ALL_SCENARIOS, SCENARIOS, check_world_scenario, make_world  # noqa: E402
 
 CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
+HARD_SUITE = ("HB1", "HB2", "HB3", "HB4")
 TRAIN_SEEDS = (0, 1, 2)
 
 
@@ -177,15 +178,19 @@ def test_unknown_material_raises():
 # --- Corridors -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", CORRIDORS + tuple(f"train{s}" for s in TRAIN_SEEDS))
+@pytest.mark.parametrize(
+    "name", CORRIDORS + HARD_SUITE + tuple(f"train{s}" for s in TRAIN_SEEDS)
+)
 def test_corridor_rules(name):
     w = train_world(int(name[5:])) if name.startswith("train") else make_world(name)
     assert w.bounds == ((-10.0, -8.0, -2.0), (190.0, 8.0, 8.0))
     assert w.x_max == paper.X_MAX_CORRIDOR and not w.outdoor
+    style = scenes.STYLES[w.meta["style"]]
+    assert style is (scenes.BARRIERS if name.startswith("HB") else scenes.FURNISHED)
     objs = objects_of(w)
-    assert paper.N_OBJECTS[0] <= len(objs) <= paper.N_OBJECTS[1]
+    assert style.n_objects[0] <= len(objs) <= style.n_objects[1]
     hits = sum(near_line(prims, w.x_max, paper.LINE_MARGIN) for _, prims in objs)
-    assert hits >= len(objs) / 3
+    assert hits >= math.ceil(len(objs) * style.line_fraction) - 1e-9
     assert hits == w.meta["n_on_line"]
     for _, prims in objs:
         lo = np.min([p.aabb()[0] for p in prims], axis=0)
@@ -294,11 +299,12 @@ def test_playground():
 
 def test_scenario_names():
     assert SCENARIOS == ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")
-    assert ALL_SCENARIOS == ("train", "empty") + SCENARIOS
-    assert set(scenarios.SCENARIO_SEEDS) == set(SCENARIOS)
+    assert scenarios.HARD_SUITE == HARD_SUITE
+    assert ALL_SCENARIOS == ("train", "empty") + SCENARIOS + HARD_SUITE
+    assert set(scenarios.SCENARIO_SEEDS) == set(SCENARIOS + HARD_SUITE)
     assert check_world_scenario("TL1") == "TL1"
-    for bad in ("tl1", "TL5", ""):
-        with pytest.raises(ValueError, match="TU4"):
+    for bad in ("tl1", "TL5", "HB5", ""):
+        with pytest.raises(ValueError, match="TU4.*HB4"):
             check_world_scenario(bad)
         with pytest.raises(ValueError):
             make_world(bad)

@@ -333,6 +333,14 @@ def _box_pyramid(s: float, room_h: float) -> list[Part]:
     return scaled(parts, s)
 
 
+def _box_barricade(s: float, room_h: float) -> list[Part]:
+    """Three cubes side by side with two on top: a 4.5 m wide, 3 m high wall of concrete, the
+    kind of wide obstacle in front of which a potential field meets a local minimum."""
+    parts = [block(-0.75, 0.75, k * 1.5 - 0.75, k * 1.5 + 0.75, 0.0, 1.5) for k in (-1, 0, 1)]
+    parts += [block(-0.7, 0.7, k * 0.75 - 0.7, k * 0.75 + 0.7, 1.5, 2.9) for k in (-1, 1)]
+    return scaled(parts, s)
+
+
 def _football_goal(s: float, room_h: float) -> list[Part]:
     """A 7.32 x 2.44 m goal, mouth facing +x: posts, crossbar, back frame (white)."""
     white, hw, h, d = "painted_white", 3.66, 2.44, 2.0
@@ -485,6 +493,7 @@ _BUILDERS: dict[str, Builder] = {
     "concrete_box": _concrete_box,
     "box_stack": _box_stack,
     "box_pyramid": _box_pyramid,
+    "box_barricade": _box_barricade,
     "football_goal": _football_goal,
     "slide": _slide,
     "swing": _swing,
@@ -519,7 +528,7 @@ HELDOUT_TYPES = (
     "statue",
     "pipe_riser",
 )
-FP_TYPES = ("concrete_box", "box_stack", "box_pyramid")  # obstacles scattered on the pitch
+FP_TYPES = ("concrete_box", "box_stack", "box_pyramid", "box_barricade")  # on the pitch
 PG_TYPES = (
     "slide",
     "swing",

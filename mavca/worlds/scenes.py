@@ -19,7 +19,7 @@ from scipy import ndimage
 
 from mavca import paper
 from mavca.worlds import barriers, catalog, lanes, materials
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
 
 CEILING_Z = paper.FLOOR_Z + paper.CORRIDOR_HEIGHT
 CORRIDOR_HALF_WIDTH = paper.CORRIDOR_WIDTH / 2
@@ -39,21 +39,65 @@ FAR_PANEL = 20.0  # panel size of the far ground ring of outdoor scenes [m]
 GROUND_RING = 60.0  # width of the ground ring around an outdoor scene's inner area [m]
 
 # Barriers and fillers of the corridors (no free lane)
-BARRIER_COUNT = (5, 7)  # barriers per corridor, inclusive range
 BARRIER_X0, BARRIER_X1 = 12.0, 176.0  # barriers stand in this x range (all before x_max) [m]
 BARRIER_ZONE = (3.0, 7.0)  # no object within 3 m before and 7 m after a barrier [m]
-BARRIER_ROLE_WEIGHTS = {"wall": 0.4, "low": 0.2, "high": 0.2, "beam": 0.2}
 FILLER_TRAIN, FILLER_HELDOUT = "column", "pipe_riser"  # floor-to-ceiling lane closers
 FILLER_REACH = {"column": 0.5, "pipe_riser": 0.45}  # |y - lane| at most: still blocks it [m]
 FILLER_SCALE = (1.0, 1.4)
 FILL_TRIES = 60
-FILLER_RESERVE = 12  # catalog objects held back for after the fillers (40-70 in all)
+
+
+@dataclass(frozen=True)
+class CorridorStyle:
+    """The layout knobs of a corridor: how many barriers, how many objects, how many on the line.
+
+    Two styles are defined. `FURNISHED` (TL1-TU4 and the training corridors) is the paper's kind
+    of corridor, catalog objects on and around the line, calibrated so that APF-CATF with the
+    paper's gains lands on the paper's APF-CATF success rates (docs/calibration.md). `BARRIERS`
+    (the hard suite HB1-HB4) adds rows of cross-section barriers with one opening each, where
+    APF-CATF stalls in front of almost every wall.
+    """
+
+    name: str
+    barriers: tuple[int, int]  # barriers per corridor, inclusive range
+    min_walls: int  # at least this many of them are partition walls (role "wall")
+    role_weights: tuple[tuple[str, float], ...]  # draw weights of the barrier roles
+    n_objects: tuple[int, int]  # objects per corridor, barriers and fillers included
+    line_fraction: float  # at least this share of the objects comes within LINE_MARGIN of the line
+    filler_reserve: int  # catalog objects held back for after the lane-closing fillers
+    line_blocks: int  # the straight line (MAV sphere) meets at least this many separate obstacles
+    line_offset: tuple[float, float] = (0.0, paper.LINE_MARGIN)  # |y| of on-line objects' centres [m]
+    lane_reach: float = math.inf  # free lanes closer than this to the line are closed [m]
+
+
+BARRIERS = CorridorStyle(
+    name="barriers",
+    barriers=(5, 7),
+    min_walls=2,
+    role_weights=(("wall", 0.4), ("low", 0.2), ("high", 0.2), ("beam", 0.2)),
+    n_objects=paper.N_OBJECTS,
+    line_fraction=paper.LINE_FRACTION,
+    filler_reserve=12,
+    line_blocks=0,  # the layouts of the hard suite are kept as they were first drawn
+)
+FURNISHED = CorridorStyle(
+    name="furnished",
+    barriers=(0, 0),
+    min_walls=0,
+    role_weights=(("wall", 0.0), ("low", 1 / 3), ("high", 1 / 3), ("beam", 1 / 3)),
+    n_objects=paper.N_OBJECTS,
+    line_fraction=0.2,
+    filler_reserve=12,
+    line_blocks=5,
+)
+STYLES = {s.name: s for s in (FURNISHED, BARRIERS)}
 
 # Football pitch (FP)
 FP_BOUNDS = ((-10.0, -25.0, paper.FLOOR_Z), (100.0, 25.0, paper.FLOOR_Z + 10.0))
 FP_N_OBJECTS = (32, 40)  # concrete boxes and stacks, inclusive range
-FP_TYPE_WEIGHTS = (0.45, 0.35, 0.20)  # concrete_box, box_stack, box_pyramid
+FP_TYPE_WEIGHTS = (0.45, 0.35, 0.20, 0.0)  # concrete_box, box_stack, box_pyramid, box_barricade
 FP_SPREAD_Y = 15.0  # boxes off the line are scattered over |y| <= this [m]
+FP_LINE_FRACTION = paper.LINE_FRACTION  # share of the boxes placed on the line
 FP_PITCH_CENTRE_X = 45.0  # the start is 7.5 m in front of one goal line, the pitch runs along +x
 FP_BOARD_OFFSET = 4.0  # advertising boards stand this far outside the touch and goal lines [m]
 FP_BOARD = (7.5, 0.1, 1.0)  # board length, thickness, height [m]
@@ -74,6 +118,7 @@ PG_EXTRAS = {
     "slide": (0, 1),
     "climbing_frame": (0, 1),
 }  # extra pieces: inclusive count ranges
+PG_LINE_FRACTION = paper.LINE_FRACTION  # share of the pieces placed on the line
 PG_ON_LINE = ("slide", "swing", "climbing_frame", "playhouse", "tree")  # kinds put on the line
 PG_MATERIALS = {
     "slide": ("painted_red", "painted_yellow", "painted_blue"),
@@ -102,6 +147,23 @@ def line_distance(prims: Sequence[Primitive], x_max: float) -> float:
         pts = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
         best = min(best, float(p.distance(pts, signed=True).min()))
     return best
+
+
+def line_blocks(prims: Sequence[Primitive], x_max: float, radius: float = paper.MAV_RADIUS) -> int:
+    """How many separate times a MAV flying the straight line {(x, 0, 0): 0 <= x <= x_max}
+    would hit an obstacle: the x-intervals of the primitives within `radius` of the line,
+    overlapping ones merged (a chair's legs and seat are one block)."""
+    spans = sorted(
+        (float(p.aabb()[0][0]), float(p.aabb()[1][0]))
+        for p in prims
+        if p.label not in STRUCTURE_LABELS and line_distance([p], x_max) <= radius
+    )
+    count, end = 0, -math.inf
+    for x0, x1 in spans:
+        if x0 > end:
+            count += 1
+        end = max(end, x1)
+    return count
 
 
 def _floats(values) -> tuple[float, ...]:
@@ -283,16 +345,20 @@ def place(
     x_max: float | None = None,
     floor_z: float = paper.FLOOR_Z,
     ceiling_z: float = CEILING_Z,
+    y_exclude: float = 0.0,
 ) -> Placed | None:
     """Draw one object (type, material, pose, scale) until it fits the layout, or give up (None).
 
     With x_max given, the object must also come within LINE_MARGIN of the requested line.
+    y_exclude: reject centres with |y| below it (objects beside the line, not across it).
     """
     for _ in range(PLACEMENT_TRIES):
         t = str(rng.choice(types, p=type_weights))
         mat = str(rng.choice(materials_))
         x, y = rng.uniform(*x_range), rng.uniform(*y_range)
         yaw, s = rng.uniform(-math.pi, math.pi), rng.uniform(*scale_range)
+        if abs(y) < y_exclude:
+            continue
         prims = catalog.build_object(t, x, y, yaw, s, mat, floor_z, ceiling_z)
         lo, hi = footprint(prims)
         if not layout.fits(lo, hi):
@@ -326,12 +392,15 @@ def scatter(
     x_max: float,
     type_weights: Sequence[float] | None = None,
     scale_range: tuple[float, float] = paper.OBJECT_SCALE,
+    line_fraction: float = paper.LINE_FRACTION,
+    line_offset: tuple[float, float] = (0.0, paper.LINE_MARGIN),
 ) -> None:
-    """Place n objects: ceil(n * LINE_FRACTION) on the line, one per equal x-stratum (so they
-    do not bunch up), then the rest anywhere in |y| <= y_half."""
-    n_line = math.ceil(n * paper.LINE_FRACTION)
+    """Place n objects: ceil(n * line_fraction) on the line, one per equal x-stratum (so they
+    do not bunch up), their centres line_offset[0] <= |y| <= line_offset[1], then the rest
+    anywhere in |y| <= y_half."""
+    n_line = math.ceil(n * line_fraction)
     edges = np.linspace(x_range[0], min(x_range[1], x_max), n_line + 1)
-    m = paper.LINE_MARGIN
+    m = line_offset[1]
     for k in range(n_line):
         place(
             layout,
@@ -343,6 +412,7 @@ def scatter(
             (-m, m),
             scale_range,
             x_max,
+            y_exclude=line_offset[0],
         )
     for _ in range(PLACEMENT_TRIES):
         if len(layout.items) >= n:
@@ -385,9 +455,9 @@ def corridor(
     object_types: Sequence[str],
     materials_: Sequence[str],
     name: str,
-    n_objects: tuple[int, int] = paper.N_OBJECTS,
     barrier_kinds: dict[str, str] | None = None,
     filler: str = FILLER_TRAIN,
+    style: CorridorStyle = FURNISHED,
 ) -> World:
     """A 200 x 16 x 10 m corridor with 40-70 objects and no free lane; deterministic in seed.
 
@@ -406,6 +476,9 @@ def corridor(
     _check_names(tuple(barrier_kinds), barriers.ROLES, "barrier role")
     _check_names(tuple(barrier_kinds.values()), barriers.ALL_KINDS, "barrier kind")
     catalog.check_type(filler)
+    if not isinstance(style, CorridorStyle):
+        raise ValueError(f"style must be one of {tuple(STYLES)} (a CorridorStyle), got {style!r}")
+    n_objects = style.n_objects
     if not 1 <= n_objects[0] <= n_objects[1]:
         raise ValueError(f"n_objects must be (lo, hi) with 1 <= lo <= hi, got {n_objects}")
     rng = np.random.default_rng(seed)
@@ -414,22 +487,31 @@ def corridor(
     y, x_max = CORRIDOR_HALF_WIDTH, paper.X_MAX_CORRIDOR
     for _ in range(LAYOUT_TRIES):
         layout = Layout((paper.START_CLEAR_X, paper.CORRIDOR_OBJECTS_X_END), (-y, y))
-        gates = _barriers(layout, rng, barrier_kinds, materials_)
-        n_regular = max(0, n - len(gates) - FILLER_RESERVE)
-        scatter(layout, rng, n_regular, object_types, materials_, layout.x_range, y, x_max)
-        if len(layout.items) < n_regular or not _close_lanes(layout, rng, filler, materials_):
+        gates = _barriers(layout, rng, barrier_kinds, materials_, style)
+        n_regular = max(0, n - len(gates) - style.filler_reserve)
+        scatter(
+            layout, rng, n_regular, object_types, materials_, layout.x_range, y, x_max,
+            line_fraction=style.line_fraction, line_offset=style.line_offset,
+        )  # fmt: skip
+        closed = _close_lanes(layout, rng, filler, materials_, style.lane_reach)
+        if len(layout.items) < n_regular or not closed:
             continue
         n_fillers = len(layout.items) - n_regular
-        _top_up(layout, rng, n - len(gates), gates, object_types, materials_)
+        _top_up(layout, rng, n - len(gates), gates, object_types, materials_, style.line_fraction)
         total = len(gates) + len(layout.items)
         on_line = sum(it.on_line(x_max) for it in gates + layout.items)
-        if n <= total <= n_objects[1] and on_line >= math.ceil(total * paper.LINE_FRACTION):
+        blocks = line_blocks([p for it in gates + layout.items for p in it.prims], x_max)
+        if (
+            n <= total <= n_objects[1]
+            and on_line >= math.ceil(total * style.line_fraction)
+            and blocks >= style.line_blocks
+        ):
             break
     else:
         raise RuntimeError(f"could not lay out corridor seed {seed} with no free lane")
     shell = corridor_shell(floor, walls, ceiling)
     meta = dict(kind="corridor", floor=floor, walls=walls, ceiling=ceiling)
-    meta.update(barriers=[g.type for g in gates], n_fillers=n_fillers)
+    meta.update(barriers=[g.type for g in gates], n_fillers=n_fillers, style=style.name)
     return _world(
         name, shell, gates + layout.items, CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR, False, seed, meta
     )
@@ -440,15 +522,22 @@ def _barriers(
     rng: np.random.Generator,
     kinds: dict[str, str],
     materials_: Sequence[str],
+    style: CorridorStyle,
 ) -> list[Placed]:
-    """One barrier per x-stratum of [BARRIER_X0, BARRIER_X1], roles drawn (at least two walls);
-    each reserves the zone around it in the layout."""
-    n = int(rng.integers(BARRIER_COUNT[0], BARRIER_COUNT[1] + 1))
+    """One barrier per x-stratum of [BARRIER_X0, BARRIER_X1], roles drawn (at least
+    style.min_walls walls); each reserves the zone around it in the layout."""
+    n = int(rng.integers(style.barriers[0], style.barriers[1] + 1))
+    if n == 0:
+        return []
     roles = list(kinds)
-    weights = np.array([BARRIER_ROLE_WEIGHTS[r] for r in roles])
+    role_weights = dict(style.role_weights)
+    weights = np.array([role_weights[r] for r in roles])
     drawn = [str(r) for r in rng.choice(roles, size=n, p=weights / weights.sum())]
-    if "wall" in kinds:
-        for k in rng.choice(n, size=min(2, n), replace=False)[: max(0, 2 - drawn.count("wall"))]:
+    walls = style.min_walls
+    if "wall" in kinds and walls > 0:
+        for k in rng.choice(n, size=min(walls, n), replace=False)[
+            : max(0, walls - drawn.count("wall"))
+        ]:
             drawn[int(k)] = "wall"
     edges = np.linspace(BARRIER_X0, BARRIER_X1, n + 1)
     gates = []
@@ -472,15 +561,16 @@ def _top_up(
     gates: list[Placed],
     types: Sequence[str],
     materials_: Sequence[str],
+    line_fraction: float = paper.LINE_FRACTION,
 ) -> None:
-    """Add catalog objects until the layout holds n: on the line while fewer than a third of
-    all objects (barriers included) are, anywhere otherwise."""
+    """Add catalog objects until the layout holds n: on the line while fewer than
+    line_fraction of all objects (barriers included) are, anywhere otherwise."""
     x_max, m, y = paper.X_MAX_CORRIDOR, paper.LINE_MARGIN, CORRIDOR_HALF_WIDTH
     on_line = sum(it.on_line(x_max) for it in gates + layout.items)
     for _ in range(PLACEMENT_TRIES):
         if len(layout.items) >= n:
             return
-        short = on_line < math.ceil((len(gates) + n) * paper.LINE_FRACTION)
+        short = on_line < math.ceil((len(gates) + n) * line_fraction)
         y_range = (-m, m) if short else (-y, y)
         item = place(
             layout,
@@ -498,16 +588,21 @@ def _top_up(
 
 
 def _close_lanes(
-    layout: Layout, rng: np.random.Generator, filler: str, materials_: Sequence[str]
+    layout: Layout,
+    rng: np.random.Generator,
+    filler: str,
+    materials_: Sequence[str],
+    lane_reach: float = math.inf,
 ) -> bool:
-    """Place floor-to-ceiling `filler` objects on free lanes until none is left (True) or
-    FILL_TRIES fail (False)."""
+    """Place floor-to-ceiling `filler` objects on the free lanes closer than lane_reach to the
+    line until none is left (True) or FILL_TRIES fail (False)."""
     frame = World("lanes", (), CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR)
     lane_map = lanes.LaneMap(frame)
     lane_map.add([p for it in layout.items for p in it.prims])
     reach = FILLER_REACH[filler]
+    near = np.hypot(*np.meshgrid(lane_map.ys, lane_map.zs, indexing="ij")) < lane_reach
     for _ in range(FILL_TRIES):
-        free = np.argwhere(lane_map.free)
+        free = np.argwhere(lane_map.free & near)
         if len(free) == 0:
             return True
         y_lane = float(lane_map.ys[free[rng.integers(len(free))][0]])
@@ -516,7 +611,7 @@ def _close_lanes(
         item = place(layout, rng, (filler,), None, materials_, x_range, y_range, FILLER_SCALE)
         if item is not None:
             lane_map.add(item.prims)
-    return not lane_map.free.any()
+    return not (lane_map.free & near).any()
 
 
 def empty_corridor() -> World:
@@ -610,6 +705,7 @@ def football_pitch(seed: int) -> World:
         FP_SPREAD_Y,
         paper.X_MAX_FP,
         type_weights=FP_TYPE_WEIGHTS,
+        line_fraction=FP_LINE_FRACTION,
     )
     structure += [p for g in goals for p in g]
     return _world(
@@ -666,7 +762,7 @@ def playground(seed: int) -> World:
         kinds += [kind] * int(rng.integers(lo, hi + 1))
     kinds = [str(k) for k in rng.permutation(kinds)]
     candidates = sorted((k for k in kinds if k in PG_ON_LINE), key=lambda k: k == "tree")
-    on_line = candidates[: math.ceil(len(kinds) * paper.LINE_FRACTION)]  # equipment first
+    on_line = candidates[: math.ceil(len(kinds) * PG_LINE_FRACTION)]  # equipment first
     rest = list(kinds)
     for k in on_line:
         rest.remove(k)
