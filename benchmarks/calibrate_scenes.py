@@ -48,8 +48,9 @@ def style_with(overrides: list[str]) -> scenes.CorridorStyle:
     changes = {}
     for text in overrides:
         key, _, value = text.partition("=")
-        if key not in scenes.CorridorStyle.__dataclass_fields__:
-            raise ValueError(f"unknown style field {key!r}; valid: {tuple(scenes.CorridorStyle.__dataclass_fields__)}")
+        fields = tuple(scenes.CorridorStyle.__dataclass_fields__)
+        if key not in fields:
+            raise ValueError(f"unknown style field {key!r}; valid: {fields}")
         changes[key] = ast.literal_eval(value)
     return dataclasses.replace(scenes.FURNISHED, **changes)
 
@@ -64,9 +65,7 @@ def fly(job: tuple) -> dict:
 
     source, name, world_seed, v_d, trial_seed, style = job
     world = make_world(name) if source == "scenario" else build(source, world_seed, style)
-    env = gym.make(
-        "mavca/Teleop-v0", world=world, v_d=v_d, with_depth=True, eval_noise=True
-    )
+    env = gym.make("mavca/Teleop-v0", world=world, v_d=v_d, with_depth=True, eval_noise=True)
     try:
         fields, _ = fly_trial(env, APFCATF(), trial_seed)
     finally:

@@ -72,6 +72,8 @@ OUTPUTS = {
             "sr_bootstrap.csv",
             "mean_sr.csv",
             "side_by_side.csv",
+            "hard_suite.csv",
+            "hard_suite.md",
         )
     },
     "04_figures": {"figures": ("sr_bars.png", "mean_sr.png", "sdod_bars.png", "ace_bars.png")},

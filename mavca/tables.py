@@ -14,6 +14,7 @@ import pandas as pd
 
 from mavca import metrics
 from mavca.worlds import SCENARIOS
+from mavca.worlds.scenarios import HARD_SUITE
 
 PAPER_TABLE = Path(__file__).resolve().parents[1] / "data" / "paper" / "table1.csv"
 METHOD_NAMES = {"apf": "APF-CATF", "sac": "Ours"}
@@ -26,13 +27,23 @@ def load_paper_table(path: str | Path = PAPER_TABLE) -> pd.DataFrame:
     return pd.read_csv(path)
 
 
+def suite(trials: pd.DataFrame, name: str) -> pd.DataFrame:
+    """The rows of one suite: "table1" (the paper's ten scenarios) or "hard" (HB1-HB4)."""
+    suites = {"table1": SCENARIOS, "hard": HARD_SUITE}
+    if name not in suites:
+        raise ValueError(f"unknown suite {name!r}; valid: {tuple(suites)}")
+    return trials[trials.scenario.isin(suites[name])].reset_index(drop=True)
+
+
 def table1(summary: pd.DataFrame) -> pd.DataFrame:
-    """Wide Table I: index (v_d, scenario) in the paper's order, columns (method, metric)."""
+    """Wide Table I: index (v_d, scenario) in the paper's order, columns (method, metric).
+
+    Also shapes the hard suite's table (its scenarios follow the paper's, in HB order)."""
     wide = summary.pivot_table(index=["v_d", "scenario"], columns="method", values=list(METRICS))
     wide = wide.swaplevel(0, 1, axis=1)
     methods = [m for m in METHOD_NAMES if m in wide.columns.get_level_values(0)]
     wide = wide.reindex(columns=pd.MultiIndex.from_product([methods, METRICS]))
-    rank = {s: i for i, s in enumerate(SCENARIOS)}
+    rank = {s: i for i, s in enumerate(SCENARIOS + HARD_SUITE)}
     order = sorted(wide.index, key=lambda vs: (vs[0], rank.get(vs[1], len(rank))))
     out = wide.loc[order]
     if "n_trials" in summary.columns:

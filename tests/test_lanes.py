@@ -138,7 +138,8 @@ def test_corridors_hold_barriers_of_their_catalog():
     train_kinds, held_out = set(barriers.TRAIN_KINDS.values()), set(barriers.HELDOUT_KINDS.values())
     for name in CORRIDORS + HARD_SUITE:
         kinds = set(make_world(name).meta["barriers"])
-        assert kinds <= (train_kinds if name in ("TL1", "TL2", "TL3", "TL4", "HB1", "HB2") else held_out)
+        training_like = name.startswith("TL") or name in ("HB1", "HB2")
+        assert kinds <= (train_kinds if training_like else held_out)
     for name in HARD_SUITE:
         assert 5 <= len(make_world(name).meta["barriers"]) <= 7
     assert make_world("HB1").meta["barriers"].count("partition_wall") >= 2

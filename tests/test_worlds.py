@@ -178,9 +178,7 @@ def test_unknown_material_raises():
 # --- Corridors -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "name", CORRIDORS + HARD_SUITE + tuple(f"train{s}" for s in TRAIN_SEEDS)
-)
+@pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE + tuple(f"train{s}" for s in TRAIN_SEEDS))
 def test_corridor_rules(name):
     w = train_world(int(name[5:])) if name.startswith("train") else make_world(name)
     assert w.bounds == ((-10.0, -8.0, -2.0), (190.0, 8.0, 8.0))

@@ -334,10 +334,15 @@ def _box_pyramid(s: float, room_h: float) -> list[Part]:
 
 
 def _box_barricade(s: float, room_h: float) -> list[Part]:
-    """Three cubes side by side with two on top: a 4.5 m wide, 3 m high wall of concrete, the
-    kind of wide obstacle in front of which a potential field meets a local minimum."""
-    parts = [block(-0.75, 0.75, k * 1.5 - 0.75, k * 1.5 + 0.75, 0.0, 1.5) for k in (-1, 0, 1)]
-    parts += [block(-0.7, 0.7, k * 0.75 - 0.7, k * 0.75 + 0.7, 1.5, 2.9) for k in (-1, 1)]
+    """Cubes stacked in a stepped wall, five, four and three wide: 7.5 m wide and 4.2 m high at
+    scale 1, the kind of wide obstacle in front of which a potential field meets a local minimum
+    and that cannot be hopped over in a few steps."""
+    parts = []
+    for level, (n, z0) in enumerate(((5, 0.0), (4, 1.5), (3, 2.9))):
+        half = 0.75 - 0.05 * level
+        for k in range(n):
+            y = (k - (n - 1) / 2) * 1.5
+            parts.append(block(-half, half, y - half, y + half, z0, z0 + 2 * half))
     return scaled(parts, s)
 
 

@@ -4,9 +4,9 @@ Evaluation scenarios are fixed layouts (one generator seed each, below), so ever
 scenario sees the same world. TL1-TU4 and the training corridors are furnished corridors
 (`scenes.FURNISHED`, calibrated against the paper's APF-CATF); HB1-HB4, the hard suite beyond
 the paper, are barrier corridors (`scenes.BARRIERS`): HB1-HB2 with the training catalog, HB3-HB4
-with the held-out one (never trained on). "train" draws a fresh corridor from the caller's generator; its
-seeds are drawn from [2^32, 2^63), disjoint from the evaluation seeds (all < 2^32), so training
-never sees an evaluation layout.
+with the held-out one (never trained on). "train" draws a fresh corridor from the caller's
+generator; its seeds are drawn from [2^32, 2^63), disjoint from the evaluation seeds (all
+< 2^32), so training never sees an evaluation layout.
 """
 
 from __future__ import annotations
@@ -61,9 +61,7 @@ def make_world(scenario: str, rng: np.random.Generator | None = None) -> World:
     return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, "train")
 
 
-def heldout_corridor(
-    seed: int, name: str, style: scenes.CorridorStyle = scenes.FURNISHED
-) -> World:
+def heldout_corridor(seed: int, name: str, style: scenes.CorridorStyle = scenes.FURNISHED) -> World:
     """A TU-style corridor: held-out object types, barrier kinds, filler and materials."""
     return scenes.corridor(
         seed,

@@ -66,8 +66,6 @@ class CorridorStyle:
     line_fraction: float  # at least this share of the objects comes within LINE_MARGIN of the line
     filler_reserve: int  # catalog objects held back for after the lane-closing fillers
     line_blocks: int  # the straight line (MAV sphere) meets at least this many separate obstacles
-    line_offset: tuple[float, float] = (0.0, paper.LINE_MARGIN)  # |y| of on-line objects' centres [m]
-    lane_reach: float = math.inf  # free lanes closer than this to the line are closed [m]
 
 
 BARRIERS = CorridorStyle(
@@ -95,9 +93,9 @@ STYLES = {s.name: s for s in (FURNISHED, BARRIERS)}
 # Football pitch (FP)
 FP_BOUNDS = ((-10.0, -25.0, paper.FLOOR_Z), (100.0, 25.0, paper.FLOOR_Z + 10.0))
 FP_N_OBJECTS = (32, 40)  # concrete boxes and stacks, inclusive range
-FP_TYPE_WEIGHTS = (0.45, 0.35, 0.20, 0.0)  # concrete_box, box_stack, box_pyramid, box_barricade
+FP_TYPE_WEIGHTS = (0.2, 0.3, 0.2, 0.3)  # concrete_box, box_stack, box_pyramid, box_barricade
 FP_SPREAD_Y = 15.0  # boxes off the line are scattered over |y| <= this [m]
-FP_LINE_FRACTION = paper.LINE_FRACTION  # share of the boxes placed on the line
+FP_LINE_FRACTION = 0.5  # share of the boxes placed on the line
 FP_PITCH_CENTRE_X = 45.0  # the start is 7.5 m in front of one goal line, the pitch runs along +x
 FP_BOARD_OFFSET = 4.0  # advertising boards stand this far outside the touch and goal lines [m]
 FP_BOARD = (7.5, 0.1, 1.0)  # board length, thickness, height [m]
@@ -345,20 +343,16 @@ def place(
     x_max: float | None = None,
     floor_z: float = paper.FLOOR_Z,
     ceiling_z: float = CEILING_Z,
-    y_exclude: float = 0.0,
 ) -> Placed | None:
     """Draw one object (type, material, pose, scale) until it fits the layout, or give up (None).
 
     With x_max given, the object must also come within LINE_MARGIN of the requested line.
-    y_exclude: reject centres with |y| below it (objects beside the line, not across it).
     """
     for _ in range(PLACEMENT_TRIES):
         t = str(rng.choice(types, p=type_weights))
         mat = str(rng.choice(materials_))
         x, y = rng.uniform(*x_range), rng.uniform(*y_range)
         yaw, s = rng.uniform(-math.pi, math.pi), rng.uniform(*scale_range)
-        if abs(y) < y_exclude:
-            continue
         prims = catalog.build_object(t, x, y, yaw, s, mat, floor_z, ceiling_z)
         lo, hi = footprint(prims)
         if not layout.fits(lo, hi):
@@ -393,14 +387,12 @@ def scatter(
     type_weights: Sequence[float] | None = None,
     scale_range: tuple[float, float] = paper.OBJECT_SCALE,
     line_fraction: float = paper.LINE_FRACTION,
-    line_offset: tuple[float, float] = (0.0, paper.LINE_MARGIN),
 ) -> None:
     """Place n objects: ceil(n * line_fraction) on the line, one per equal x-stratum (so they
-    do not bunch up), their centres line_offset[0] <= |y| <= line_offset[1], then the rest
-    anywhere in |y| <= y_half."""
+    do not bunch up), then the rest anywhere in |y| <= y_half."""
     n_line = math.ceil(n * line_fraction)
     edges = np.linspace(x_range[0], min(x_range[1], x_max), n_line + 1)
-    m = line_offset[1]
+    m = paper.LINE_MARGIN
     for k in range(n_line):
         place(
             layout,
@@ -412,7 +404,6 @@ def scatter(
             (-m, m),
             scale_range,
             x_max,
-            y_exclude=line_offset[0],
         )
     for _ in range(PLACEMENT_TRIES):
         if len(layout.items) >= n:
@@ -491,10 +482,9 @@ def corridor(
         n_regular = max(0, n - len(gates) - style.filler_reserve)
         scatter(
             layout, rng, n_regular, object_types, materials_, layout.x_range, y, x_max,
-            line_fraction=style.line_fraction, line_offset=style.line_offset,
+            line_fraction=style.line_fraction,
         )  # fmt: skip
-        closed = _close_lanes(layout, rng, filler, materials_, style.lane_reach)
-        if len(layout.items) < n_regular or not closed:
+        if len(layout.items) < n_regular or not _close_lanes(layout, rng, filler, materials_):
             continue
         n_fillers = len(layout.items) - n_regular
         _top_up(layout, rng, n - len(gates), gates, object_types, materials_, style.line_fraction)
@@ -588,21 +578,16 @@ def _top_up(
 
 
 def _close_lanes(
-    layout: Layout,
-    rng: np.random.Generator,
-    filler: str,
-    materials_: Sequence[str],
-    lane_reach: float = math.inf,
+    layout: Layout, rng: np.random.Generator, filler: str, materials_: Sequence[str]
 ) -> bool:
-    """Place floor-to-ceiling `filler` objects on the free lanes closer than lane_reach to the
-    line until none is left (True) or FILL_TRIES fail (False)."""
+    """Place floor-to-ceiling `filler` objects on free lanes until none is left (True) or
+    FILL_TRIES fail (False)."""
     frame = World("lanes", (), CORRIDOR_BOUNDS, paper.X_MAX_CORRIDOR)
     lane_map = lanes.LaneMap(frame)
     lane_map.add([p for it in layout.items for p in it.prims])
     reach = FILLER_REACH[filler]
-    near = np.hypot(*np.meshgrid(lane_map.ys, lane_map.zs, indexing="ij")) < lane_reach
     for _ in range(FILL_TRIES):
-        free = np.argwhere(lane_map.free & near)
+        free = np.argwhere(lane_map.free)
         if len(free) == 0:
             return True
         y_lane = float(lane_map.ys[free[rng.integers(len(free))][0]])
@@ -611,7 +596,7 @@ def _close_lanes(
         item = place(layout, rng, (filler,), None, materials_, x_range, y_range, FILLER_SCALE)
         if item is not None:
             lane_map.add(item.prims)
-    return not (lane_map.free & near).any()
+    return not lane_map.free.any()
 
 
 def empty_corridor() -> World:
