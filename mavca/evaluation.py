@@ -869,3 +869,9 @@ def keep_ray():
 def summarize_results(out_dir: str | Path | None = None) -> pd.DataFrame:
     """`metrics.summarize` over every trial on disk."""
     return metrics.summarize(load_results(out_dir))
+
+
+if __name__ == "__main__":
+    from mavca.evaluate_cli import run
+
+    sys.exit(run())
