@@ -38,9 +38,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from timing import wrap_timer  # benchmarks/timing.py, beside this script
 
-from mavca import train as T
 from mavca.pretrain import build_encoder
 from mavca.profiles import PROFILE_NAMES, Profile, load_profile, with_changes
+from mavca.sac import new_model
 from mavca.vecenv import EncodeObservations, make_vec_env
 
 SHARES = ("resets", "env steps", "encoder", "policy", "gradient", "other")
@@ -107,7 +107,7 @@ def run(name: str, steps: int, learning_starts: int, env_fn=timed_env) -> dict: 
         th.manual_seed(profile.seed)  # the same untrained encoder in every run
         venv = EncodeObservations(inner, build_encoder(profile))
         wrap_timer(venv, "encode", totals, "encoder")
-    model = T._new_model(profile, venv)
+    model = new_model(profile, venv)
     wrap_timer(model, "predict", totals, "policy")
     wrap_timer(model, "train", totals, "gradient")
     learning_at: list[float] = []
@@ -170,7 +170,7 @@ def estimate(name: str, env_steps: int, grad_steps: int) -> dict:
     venv = make_vec_env(profile)
     if profile.pretrained:
         venv = EncodeObservations(venv, build_encoder(profile))
-    model = T._new_model(profile, venv)
+    model = new_model(profile, venv)
 
     model.learn(n_envs * 2)  # warm-up: first resets, worker start-up
     t0 = time.perf_counter()

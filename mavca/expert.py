@@ -16,36 +16,20 @@ Cells within MAV radius + EXPERT_MARGIN of a primitive are blocked.
 
 Each step the controller rolls out candidate lateral/vertical jerk sequences with the exact
 triple integrator, penalises those that enter a blocked cell, scores the rest by the cost-to-go
-where they end, and applies the softmin-weighted first move (a smooth label to imitate). Two
-candidate families (`rollouts`):
-- "switch": EXPERT_LEVELS for the first EXPERT_PHASE steps, then -1/0/1, over EXPERT_HORIZON
-  steps (2.4 s). A level held for longer leaves the corridor, so the look-ahead stays short.
-- "brake": EXPERT_LEVELS for EXPERT_BRAKE_HOLDS steps, then the cascade brakes the lateral and
-  vertical motion to rest, over EXPERT_BRAKE_HORIZON steps (4 s): a longer look-ahead whose
-  candidates stay near where the manoeuvre ends.
-- "track": the "switch" candidates, scored not by the cost-to-go where they end but by how
-  closely they follow the plan's own path out of the current cell (EXPERT_TRACK_GAIN times the
-  squared lateral/vertical distance to it, summed over the rollout): the cost-to-go near the line
-  is shallow and lopsided (the floor's clearance penalty below, the near-tie bias above), which
-  the softmin turns into a climb; the path is on the line wherever the corridor is free. It
-  flies as well, but passes obstacles as closely as the plan does, and its students succeed
-  less often (the README's Training section), so no profile uses it.
-Two options shape the "switch" and "brake" experts further: `path_gain` adds that weight
-[1/m^2] times the rollouts' squared distance to the plan's path to their score (the cost-to-go
-then decides where to go, the path term keeps them from drifting up the shallow cost-to-go where
-nothing is near), and `structure_clearance=False` measures the plan's room from the placed
-obstacles only (the floor, walls and ceiling still block, but no longer push the plan up: the
-line runs 2 m above the floor, within the clearance threshold of its blocked cells).
-`path_room` > 0 counts the path term only at rollout points with at least that much room (a
-restoring pull in open space that leaves the choices near obstacles to the cost-to-go).
+where they end, and applies the softmin-weighted first move (a smooth label to imitate). The
+candidates hold one of EXPERT_LEVELS for the first EXPERT_PHASE steps, then -1/0/1, over
+EXPERT_HORIZON steps (2.4 s); a level held for longer leaves the corridor, so the look-ahead
+stays short (docs/experiments.md: a longer "brake" family and a path-tracking one did worse).
+Two options shape the expert further: `path_gain` adds that weight [1/m^2] times the
+rollouts' squared distance to the plan's path to their score (the cost-to-go then decides where
+to go, the path term keeps them from drifting up the shallow cost-to-go where nothing is near),
+counted only at rollout points with at least `path_room` of room (a restoring pull in open
+space that leaves the choices near obstacles to the cost-to-go); `structure_clearance=False`
+measures the plan's room from the placed obstacles only (the floor, walls and ceiling still
+block, but no longer push the plan up).
 The forward axis tracks v_d plus a correction of the lag behind p_r through the baseline's
 velocity and acceleration layers (eq. 10, 11). The cost-to-go is defined in every cell, so the
 expert can label any state the policy visits.
-
-With `reach` set, the expert plans only on what lies within `reach` metres ahead of it (and
-EXPERT_BEHIND behind): one plan per EXPERT_REPLAN-metre stretch of x, whose goal is the slice at
-the window's end. Its labels then depend only on obstacles within the camera's depth range, not
-on the whole corridor (a label stays a function of the state: the window is fixed by x).
 """
 
 from __future__ import annotations
@@ -57,7 +41,7 @@ from scipy import ndimage
 
 from mavca import dynamics, metrics, paper
 from mavca.baseline import cascade
-from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
+from mavca.worlds.primitives import STRUCTURE_LABELS, World
 
 EXPERT_VOXEL = 0.5  # grid of the plan [m] (the S-DOD grid)
 EXPERT_MARGIN = 0.3  # blocked within MAV radius + this of an obstacle [m]
@@ -72,16 +56,9 @@ EXPERT_LEVELS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # first-phase jerk levels per axis 
 EXPERT_COLLISION_COST = 1e4  # a rollout point in a blocked cell (earlier costs more)
 EXPERT_ACCEL_COST = 0.5  # terminal lateral/vertical acceleration, for a calm arrival
 EXPERT_TEMPERATURE = 2.0  # default softmin temperature over candidate scores (0: the best one)
-EXPERT_NEAR_SCALE = 1.0  # [jerk units] how far a student's action pulls a label (`near`)
 EXPERT_K_X = 0.5  # forward velocity correction per metre of lag behind p_r [1/s]
 EXPERT_K_V, EXPERT_K_A = 1.0, 3.0  # velocity and acceleration layers (eq. 10, 11)
 EXPERT_V_MAX_FACTOR = 1.5  # |v_ref| <= this * |v_d|, as APF-CATF
-EXPERT_BRAKE_HOLDS = (2, 4, 6)  # "brake" rollouts: steps the first level is held
-EXPERT_BRAKE_HORIZON = 20  # "brake" rollouts: steps of each candidate (4 s)
-EXPERT_TRACK_GAIN = 1.0  # "track" scoring: weight of the squared distance to the path [1/m^2]
-EXPERT_ROLLOUTS = ("switch", "brake", "track")  # candidate families (module docstring)
-EXPERT_REPLAN = 2.0  # windowed plans (reach): a new window every this many metres of x [m]
-EXPERT_BEHIND = 2.0  # windowed plans: obstacles kept behind the window's start [m]
 
 
 class Plan:
@@ -249,8 +226,6 @@ class Expert:
     def __init__(
         self,
         temperature: float = EXPERT_TEMPERATURE,
-        rollouts: str = "switch",
-        reach: float | None = None,
         clearance_gain: float = EXPERT_CLEARANCE_GAIN,
         path_gain: float = 0.0,
         structure_clearance: bool = True,
@@ -258,28 +233,23 @@ class Expert:
     ) -> None:
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
-        check_rollouts(rollouts)
-        check_reach(reach)
         check_clearance_gain(clearance_gain)
         check_path_gain(path_gain)
         check_path_room(path_room)
-        self.temperature, self.rollouts, self.reach = float(temperature), rollouts, reach
+        self.temperature = float(temperature)
         self.clearance_gain, self.path_gain = float(clearance_gain), float(path_gain)
         self.structure_clearance, self.path_room = bool(structure_clearance), float(path_room)
-        self._plans: dict[tuple[int, int], Plan] = {}
+        self._plans: dict[int, Plan] = {}
         self.world: World | None = None
 
-    def plan(self, world: World, x: float = 0.0) -> Plan:
-        """The plan for position x along the world: the whole world's, or (reach set) that of
-        the window of x's EXPERT_REPLAN-metre stretch."""
-        stretch = -1 if self.reach is None else int(np.floor(x / EXPERT_REPLAN))
-        key = (id(world), stretch)
+    def plan(self, world: World) -> Plan:
+        """The plan of a world (cached: a plan costs a dynamic programme over the corridor)."""
+        key = id(world)
         if key not in self._plans:
             if len(self._plans) > 8:
                 self._plans.clear()
-            seen = world if stretch < 0 else window(world, stretch * EXPERT_REPLAN, self.reach)
             self._plans[key] = Plan(
-                seen,
+                world,
                 clearance_gain=self.clearance_gain,
                 structure_clearance=self.structure_clearance,
             )
@@ -289,46 +259,15 @@ class Expert:
     def reset(self, world: World) -> None:
         self.plan(world)
 
-    def act(
-        self,
-        obs: Mapping[str, np.ndarray],
-        info: Mapping,
-        near: np.ndarray | None = None,
-        near_scale: float = EXPERT_NEAR_SCALE,
-    ) -> np.ndarray:
-        """The expert's action (`expert_action`); `near`: the student's lateral and vertical
-        jerk, to lean the label towards (by `near_scale`)."""
+    def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
+        """The expert's action (`expert_action`) in the world of `info` (or the last one)."""
         del obs  # privileged: the expert reads the world, not the camera
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
-        plan = self.plan(world, float(info["position"][0]))
         return expert_action(
-            plan,
-            info,
-            self.temperature,
-            self.rollouts,
-            self.path_gain,
-            self.path_room,
-            near,
-            near_scale,
+            self.plan(world), info, self.temperature, self.path_gain, self.path_room
         )
-
-
-def window(world: World, x: float, reach: float) -> World:
-    """The part of `world` an expert at x plans on with `reach`: the primitives whose extent in
-    x meets [x - EXPERT_BEHIND, x + reach], bounds from x - EXPERT_BEHIND, the goal at
-    x + reach (or the world's own end, if nearer)."""
-    lo, hi = world.bounds
-    start, end = x - EXPERT_BEHIND, x + reach
-    kept = tuple(
-        p
-        for p in world.primitives
-        if p.position[0] + _x_half_extent(p) >= start and p.position[0] - _x_half_extent(p) <= end
-    )
-    bounds = ((max(lo[0], start), lo[1], lo[2]), tuple(hi))
-    name = f"{world.name}[{x:g}+{reach:g}]"
-    return World(name, kept, bounds, min(world.x_max, end), outdoor=world.outdoor)
 
 
 def obstacles(world: World) -> World:
@@ -356,33 +295,6 @@ def check_path_gain(gain: float, name: str = "path_gain") -> None:
         raise ValueError(f"{name} must be >= 0 [1/m^2], got {gain}")
 
 
-def _x_half_extent(p: Primitive) -> float:
-    """Half the extent in x of a primitive (its axis-aligned bounding box's)."""
-    row = np.abs(p.rotation()[0])
-    if p.kind == "box":
-        return float(row @ np.asarray(p.size))
-    if p.kind == "cylinder":
-        radius, half_height = p.size
-        return float(radius * np.sqrt(max(0.0, 1.0 - row[2] ** 2)) + half_height * row[2])
-    return float(p.size[0])
-
-
-def check_rollouts(rollouts: str, name: str = "rollouts") -> None:
-    """ValueError naming the candidate families unless `rollouts` is one of them."""
-    if rollouts not in EXPERT_ROLLOUTS:
-        raise ValueError(f"{name} must be one of {EXPERT_ROLLOUTS}, got {rollouts!r}")
-
-
-def check_reach(reach: float | None, name: str = "reach") -> None:
-    """ValueError unless `reach` is None (null in a profile: the whole world) or spans at least
-    two replanning stretches."""
-    if reach is not None and not reach >= 2 * EXPERT_REPLAN:
-        raise ValueError(
-            f"{name} must be None (null in a profile: the whole world) or >= "
-            f"{2 * EXPERT_REPLAN} m, got {reach!r}"
-        )
-
-
 def _candidates() -> np.ndarray:
     """Lateral/vertical jerk sequences (K, H, 2) in action units: one level for the first
     EXPERT_PHASE steps, another for the rest of the horizon."""
@@ -399,44 +311,20 @@ def _candidates() -> np.ndarray:
 _CANDIDATES = _candidates()
 
 
-_BRAKE_FIRST = np.array(
-    [(a, b, hold) for a in EXPERT_LEVELS for b in EXPERT_LEVELS for hold in EXPERT_BRAKE_HOLDS]
-)
-
-
-def candidate_jerk(rollouts: str, step: int, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
-    """Lateral and vertical jerk (K, 2) [m/s^3] of every candidate of a family at rollout step
-    `step`, from the candidates' velocities and accelerations (K, 3) (the "brake" family
-    brakes through the cascade once its level is no longer held)."""
-    if rollouts in ("switch", "track"):
-        return _CANDIDATES[:, step] * paper.J_MAX
-    hold = (step < _BRAKE_FIRST[:, 2])[:, None]
-    brake = cascade(np.zeros_like(vel), vel, acc, k_v=EXPERT_K_V, k_a=EXPERT_K_A)
-    return np.where(hold, _BRAKE_FIRST[:, :2] * paper.J_MAX, brake[:, 1:])
-
-
 def expert_action(
     plan: Plan,
     info: Mapping,
     temperature: float = EXPERT_TEMPERATURE,
-    rollouts: str = "switch",
     path_gain: float = 0.0,
     path_room: float = 0.0,
-    near: np.ndarray | None = None,
-    near_scale: float = EXPERT_NEAR_SCALE,
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
-    first moves (`rollouts`: "switch", "brake" or "track", see the module docstring), scored by
-    whether their rollouts (exact triple integrator) stay clear and by the cost-to-go where they
-    end ("track": by their distance to the plan's path); temperature 0 takes the best one.
-    `path_gain` adds, for "switch" and "brake", that weight [1/m^2] times the squared distance
-    of the rollouts to the plan's path to the score ("track" has EXPERT_TRACK_GAIN), counted only
-    at rollout points with at least `path_room` metres of the plan's room (0: everywhere).
-    `near` (the lateral and vertical jerk a student takes here) multiplies each candidate's
-    softmin weight by exp(-|first move - near|^2 / (2 near_scale^2)): among candidates that score
-    alike the label leans to the student's own way round, instead of averaging two ways."""
-    check_rollouts(rollouts)
+    first moves, scored by whether their rollouts (exact triple integrator) stay clear and by
+    the cost-to-go where they end; temperature 0 takes the best one. `path_gain` adds that
+    weight [1/m^2] times the squared distance of the rollouts to the plan's path to the score,
+    counted only at rollout points with at least `path_room` metres of the plan's room (0:
+    everywhere)."""
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -446,42 +334,33 @@ def expert_action(
     u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
     u_x /= paper.J_MAX
 
-    if rollouts in ("switch", "track"):
-        first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
-    else:
-        first_moves, horizon = _BRAKE_FIRST[:, :2], EXPERT_BRAKE_HORIZON
+    first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
     k, dt = len(first_moves), paper.DT
     pos = np.tile(p, (k, 1))
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
     penalty = np.zeros(k)
-    to_path = EXPERT_TRACK_GAIN if rollouts == "track" else path_gain
-    if to_path > 0.0:  # the path as far as a rollout can get in x, plus two cells
+    if path_gain > 0.0:  # the path as far as a rollout can get in x, plus two cells
         farthest = EXPERT_V_MAX_FACTOR * max(speed, abs(float(v[0]))) * horizon * dt
         path = plan.path(p, int(np.ceil(farthest / plan.resolution)) + 2)
     for step in range(horizon):
         u = np.empty((k, 3))
         u[:, 0] = u_x * paper.J_MAX if step == 0 else 0.0
-        u[:, 1:] = candidate_jerk(rollouts, step, vel, acc)
+        u[:, 1:] = _CANDIDATES[:, step] * paper.J_MAX
         halfway = dynamics.integrate_jerk(pos, vel, acc, u, dt / 2)[0]
         pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, dt)
         for q in (halfway, pos):
             penalty += np.where(plan.blocked_at(q), EXPERT_COLLISION_COST / (1 + step), 0.0)
-            if to_path > 0.0:
+            if path_gain > 0.0:
                 off_y = q[:, 1] - np.interp(q[:, 0], path[:, 0], path[:, 1])
                 off_z = q[:, 2] - np.interp(q[:, 0], path[:, 0], path[:, 2])
                 where = plan.room_at(q) >= path_room if path_room > 0.0 else 1.0
-                penalty += to_path * where * (off_y**2 + off_z**2)
-    score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1)
-    if rollouts != "track":
-        score += plan.cost_at(pos)
+                penalty += path_gain * where * (off_y**2 + off_z**2)
+    score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1) + plan.cost_at(pos)
     if temperature <= 0.0:
         first = first_moves[int(np.argmin(score))]
     else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
         log_w = -(score - score.min()) / temperature
-        if near is not None:
-            gap = np.sum((first_moves - np.asarray(near, float)) ** 2, axis=1)
-            log_w = log_w - gap / (2.0 * near_scale**2)
         w = np.exp(log_w - log_w.max())
         first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
     return np.array([u_x, *first], dtype=np.float32)

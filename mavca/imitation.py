@@ -168,12 +168,6 @@ class Actor(th.nn.Module):
         return th.tanh(self.mu(self.latent_pi(features)))
 
 
-def weighted_mse(pred: th.Tensor, target: th.Tensor, weights: th.Tensor) -> th.Tensor:
-    """The weighted mean over samples of each sample's mean squared error."""
-    err = ((pred - target) ** 2).mean(dim=1)
-    return (weights * err).sum() / weights.sum()
-
-
 def fit_actor(
     actor: Actor,
     features: np.ndarray,
@@ -182,17 +176,11 @@ def fit_actor(
     batch_size: int,
     learning_rate: float,
     seed: int = 0,
-    loss_fn=th.nn.functional.mse_loss,  # noqa: ANN001
-    weights: np.ndarray | None = None,
 ) -> list[float]:
-    """Regression of the squashed mean on the expert's actions (MSE unless `loss_fn` says
-    otherwise); `weights` (one per sample, MSE only) make each minibatch's loss the weighted
-    mean of its samples' squared errors. Returns the epoch losses (unweighted)."""
-    if weights is not None and loss_fn is not th.nn.functional.mse_loss:
-        raise ValueError("fit_actor: weights apply to the MSE loss only")
+    """Regression (MSE) of the squashed mean on the expert's actions; returns the epoch
+    losses."""
     th.manual_seed(seed)
     x, y = th.as_tensor(features, dtype=th.float32), th.as_tensor(actions, dtype=th.float32)
-    w = None if weights is None else th.as_tensor(weights, dtype=th.float32)
     opt = th.optim.Adam(actor.parameters(), lr=learning_rate)
     gen = th.Generator().manual_seed(seed)
     losses = []
@@ -201,12 +189,11 @@ def fit_actor(
         total = 0.0
         for k in range(0, len(x), batch_size):
             idx = order[k : k + batch_size]
-            out = actor(x[idx])
-            loss = loss_fn(out, y[idx]) if w is None else weighted_mse(out, y[idx], w[idx])
+            loss = th.nn.functional.mse_loss(actor(x[idx]), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += (loss if w is None else loss_fn(out, y[idx])).item() * len(idx)
+            total += loss.item() * len(idx)
         losses.append(total / len(x))
     return losses
 
@@ -227,7 +214,7 @@ def warm_start(
     warm_start.json (every round's numbers)."""
     from mavca.atomic import write_atomic
     from mavca.policy import save_depth_encoder
-    from mavca.train import export_pixel_policy
+    from mavca.sac import export_pixel_policy
 
     prof = load_profile(profile)
     ws, pre = prof.warm_start, prof.pretrain
@@ -254,8 +241,7 @@ def warm_start(
     report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
     log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
 
-    refit = ws.refit_epochs > 0 or ws.refit_round_epochs > 0
-    keep = refit or ws.privileged_critic or ws.bc_near_weight > 0  # frames and depth targets
+    keep = ws.refit_epochs > 0 or ws.refit_round_epochs > 0  # frames and depth targets
     rounds = [_flown(demos, encoder, keep_frames=keep)]
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
@@ -350,13 +336,7 @@ def _next_values(values: np.ndarray, end_values: np.ndarray, ends: np.ndarray) -
 
 
 def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa: ANN001
-    """One behaviour-cloning fit of the actor on every round's features and expert labels;
-    with `bc_near_weight` K each label weighs 1 + K * the nearest proximity of its frame's true
-    depth grid, so that the decisions near obstacles, a small share of the flights, count more."""
-    weights = None
-    if ws.bc_near_weight > 0:
-        nearest = np.concatenate([d["target"].reshape(len(d["target"]), -1).max(1) for d in rounds])
-        weights = 1.0 + ws.bc_near_weight * nearest
+    """One behaviour-cloning fit of the actor on every round's features and expert labels."""
     losses = fit_actor(
         actor,
         np.concatenate([d["feature"] for d in rounds]),
@@ -365,7 +345,6 @@ def _fit_round(actor: Actor, rounds: list[dict], ws, seed: int) -> dict:  # noqa
         ws.bc_batch_size,
         ws.bc_learning_rate,
         seed=seed,
-        weights=weights,
     )
     return {"samples": int(sum(len(d["action"]) for d in rounds)), "bc_loss": losses[-1]}
 
@@ -407,13 +386,13 @@ def feature_model(prof: Profile, n_features: int, seed: int):  # noqa: ANN201
     model whose actor behaviour cloning fits."""
     from stable_baselines3 import SAC
 
-    from mavca.train import _SpacesEnv
+    from mavca.sac import SpacesEnv
 
     feat_space = spaces.Box(-np.inf, np.inf, (n_features,), np.float32)
     act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
     return SAC(
         "MlpPolicy",
-        _SpacesEnv(feat_space, act_space),
+        SpacesEnv(feat_space, act_space),
         seed=seed,
         device="cpu",
         policy_kwargs={"net_arch": list(prof.policy.net_arch)},
@@ -443,9 +422,8 @@ def collect_kwargs(prof: Profile) -> dict:
 
 
 def _transitions(data: dict) -> dict[str, np.ndarray]:
-    """What transitions.npz keeps of a round; with its depth targets also the true grid of
-    each observation and next observation (flattened), the columns a privileged critic reads."""
-    out = {
+    """What transitions.npz keeps of a round: SAC's transitions and the expert's labels."""
+    return {
         "obs": data["feature"].astype(np.float32),
         "next_obs": data["next_feature"].astype(np.float32),
         "executed": data["executed"].astype(np.float32),
@@ -454,37 +432,21 @@ def _transitions(data: dict) -> dict[str, np.ndarray]:
         "truncated": data["truncated"].astype(bool),
         "label": data["action"].astype(np.float32),
     }
-    if "target" in data:
-        grid = data["target"].reshape(len(data["target"]), -1).astype(np.float32)
-        end_grid = data["end_target"].reshape(len(data["end_target"]), -1).astype(np.float32)
-        out["grid"] = grid
-        out["next_grid"] = _next_values(grid, end_grid, np.asarray(data["frame_end"], bool))
-    return out
 
 
 def load_labels(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(features, expert actions) of every warm-start transition, for the BC term of
-    `mavca.train.BCRegularizedSAC`."""
+    `mavca.bc_sac.BCRegularizedSAC`."""
     with np.load(path) as z:
         if "label" not in z.files:
             raise ValueError(f"{path} holds no expert labels (made before they were saved)")
         return z["obs"], z["label"]
 
 
-def fill_replay_buffer(buffer, path: str | Path, true_grid: bool = False) -> int:  # noqa: ANN001
-    """Add the warm start's transitions to an SB3 replay buffer; returns how many.
-    With `true_grid` each observation is followed by its true depth grid (the privileged
-    columns of `mavca.vecenv.EncodeObservations`)."""
+def fill_replay_buffer(buffer, path: str | Path) -> int:  # noqa: ANN001
+    """Add the warm start's transitions to an SB3 replay buffer; returns how many."""
     with np.load(path) as z:
-        if true_grid and "grid" not in z.files:
-            raise ValueError(
-                f"{path} holds no true depth grids (a warm start with neither "
-                "warm_start.privileged_critic nor an encoder refit); a privileged critic needs them"
-            )
         t = {k: z[k] for k in BUFFER_KEYS}
-        if true_grid:
-            t["obs"] = np.concatenate([t["obs"], z["grid"]], axis=1)
-            t["next_obs"] = np.concatenate([t["next_obs"], z["next_grid"]], axis=1)
     n_envs = buffer.n_envs
     n = len(t["reward"]) // n_envs * n_envs
     for k in range(0, n, n_envs):
@@ -499,26 +461,6 @@ def fill_replay_buffer(buffer, path: str | Path, true_grid: bool = False) -> int
             infos,
         )
     return n
-
-
-def transitions_buffer(
-    path: str | Path,
-    observation_space: spaces.Space,
-    action_space: spaces.Space,
-    device: str | th.device = "cpu",
-    n_envs: int = 1,
-    true_grid: bool = False,
-):  # noqa: ANN201 (an SB3 ReplayBuffer)
-    """A replay buffer holding the warm start's transitions alone, filled by
-    `fill_replay_buffer`: the offline part of `mavca.replay.MixedReplayBuffer`, or the data of a
-    critic fitted apart (benchmarks/critic_check.py)."""
-    from stable_baselines3.common.buffers import ReplayBuffer
-
-    with np.load(path) as z:
-        size = len(z["reward"])
-    buffer = ReplayBuffer(size, observation_space, action_space, device, n_envs=n_envs)
-    fill_replay_buffer(buffer, path, true_grid)
-    return buffer
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)  # torchvision's normalisation of ImageNet
 IMAGENET_STD = (0.229, 0.224, 0.225)
 RESNET34_LAYERS = (3, 4, 6, 3)  # BasicBlocks per stage (He et al. 2016, Table 1)
 WIDTHS = (64, 128, 256, 512)  # channels per stage
-ENCODER_DRIVERS = ("critic", "actor")
+ENCODER_DRIVERS = ("critic", "actor")  # named in mavca.profiles too (it must not need torch)
 
 
 # --- Image plumbing ------------------------------------------------------------------------
@@ -270,7 +270,7 @@ class CompactCNNExtractor(_ImageStateExtractor):
 # --- Supervised depth encoder ------------------------------------------------------------
 
 
-DEPTH_HEADS = ("linear", "grid")
+DEPTH_HEADS = ("linear", "grid")  # named in mavca.profiles too
 
 
 class DepthEncoder(nn.Module):
@@ -494,52 +494,4 @@ class SharedEncoderSACPolicy(SACPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["encoder_driver"] = self.encoder_driver
-        return data
-
-
-class Columns(BaseFeaturesExtractor):
-    """The listed columns of a flat observation, in that order: how the actor and the critic
-    of `PrivilegedCriticPolicy` read different parts of one observation vector."""
-
-    def __init__(self, observation_space: spaces.Box, columns: list[int]) -> None:
-        super().__init__(observation_space, len(columns))
-        self.register_buffer("columns", th.as_tensor(list(columns), dtype=th.long))
-
-    def forward(self, observations: th.Tensor) -> th.Tensor:
-        return observations.index_select(1, self.columns)
-
-
-class PrivilegedCriticPolicy(SACPolicy):
-    """SAC on flat observations whose critic reads other columns than its actor (an asymmetric
-    actor-critic, Pinto et al. 2018): in training the observation also carries privileged
-    columns (the true depth grid) that only the critic reads, so the critic that steers the
-    actor need not guess from the encoder's estimate what the scene holds. The actor reads
-    `actor_columns` only, so it is deployed on the encoder's features alone; columns past
-    them may be anything (zeros) when it acts.
-    """
-
-    def __init__(
-        self, *args: Any, actor_columns: list[int], critic_columns: list[int], **kwargs: Any
-    ) -> None:
-        self.actor_columns, self.critic_columns = list(actor_columns), list(critic_columns)
-        kwargs.update(
-            features_extractor_class=Columns,
-            features_extractor_kwargs={"columns": self.actor_columns},
-            share_features_extractor=False,
-        )
-        super().__init__(*args, **kwargs)
-
-    def make_critic(
-        self, features_extractor: BaseFeaturesExtractor | None = None
-    ) -> ContinuousCritic:
-        extractor = Columns(self.observation_space, self.critic_columns)
-        kwargs = self._update_features_extractor(self.critic_kwargs, extractor)
-        return ContinuousCritic(**kwargs).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(actor_columns=self.actor_columns, critic_columns=self.critic_columns)
-        for key in ("features_extractor_class", "features_extractor_kwargs"):
-            data.pop(key, None)  # fixed by this class
-        data.pop("share_features_extractor", None)
         return data

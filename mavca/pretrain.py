@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -84,52 +83,6 @@ def collect_depth_frames(
     return images, targets
 
 
-def flip_left_right(
-    images: th.Tensor, grids: th.Tensor, generator: th.Generator
-) -> tuple[th.Tensor, th.Tensor]:
-    """Mirror each frame and its depth grid left-right with probability 1/2 (the mirrored
-    corridor is as plausible as the real one; the camera is centred)."""
-    flip = th.rand(len(images), generator=generator) < 0.5
-    images = th.where(flip[:, None, None, None], images.flip(-1), images)
-    grids = th.where(flip[:, None, None], grids.flip(-1), grids)
-    return images, grids
-
-
-def jitter_colour(
-    images: th.Tensor,
-    grids: th.Tensor,
-    generator: th.Generator,
-    brightness: tuple[float, float] = (0.8, 1.2),
-    channel: tuple[float, float] = (0.9, 1.1),
-) -> tuple[th.Tensor, th.Tensor]:
-    """Scale each frame's brightness and each of its colour channels by a random gain (the
-    depth grid does not change)."""
-    n = len(images)
-    gain = brightness[0] + (brightness[1] - brightness[0]) * th.rand(
-        n, 1, 1, 1, generator=generator
-    )
-    tint = channel[0] + (channel[1] - channel[0]) * th.rand(n, 3, 1, 1, generator=generator)
-    return (images * gain * tint).clamp(0.0, 1.0), grids
-
-
-Augmentation = Callable[[th.Tensor, th.Tensor, th.Generator], tuple[th.Tensor, th.Tensor]]
-AUGMENTATIONS: dict[str, Augmentation] = {"flip": flip_left_right, "jitter": jitter_colour}
-
-
-def augmentation(names: tuple[str, ...]) -> Augmentation | None:
-    """The profile's `pretrain.augment` as one function (None for none), applied in order."""
-    steps = [AUGMENTATIONS[name] for name in names]
-    if not steps:
-        return None
-
-    def augment(images: th.Tensor, grids: th.Tensor, generator: th.Generator):  # noqa: ANN202
-        for step in steps:
-            images, grids = step(images, grids, generator)
-        return images, grids
-
-    return augment
-
-
 def build_encoder(profile: ProfileSource) -> DepthEncoder:
     """A new, untrained `DepthEncoder` of the profile's `pretrain` shape, for its image size."""
     profile = load_profile(profile)
@@ -157,13 +110,8 @@ def fit_depth_encoder(
     """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report).
     `extra` (images, targets) are further training frames, never validated on; `encoder`
-    continues an encoder's fit (default: a new one), for `epochs` (default: the profile's).
-
-    The profile's `pretrain.augment` transforms each training minibatch (NCHW floats in [0, 1]
-    and their target grids) before the step: more frames raised validation R^2, and these make
-    more of the same frames. Validation frames are never augmented."""
+    continues an encoder's fit (default: a new one), for `epochs` (default: the profile's)."""
     pre = profile.pretrain
-    augment = augmentation(pre.augment)
     th.manual_seed(pre.seed)
     n_val = max(1, int(round(pre.val_fraction * len(images))))
     x, y = th.as_tensor(images), th.as_tensor(targets)
@@ -186,9 +134,7 @@ def fit_depth_encoder(
         for k in range(0, len(order), pre.batch_size):
             idx = order[k : k + pre.batch_size]
             xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
-            if augment is not None:
-                xb, yb = augment(xb, yb, generator)
-            loss = _fit_loss(encoder(xb), yb, pre.near_weight)
+            loss = th.nn.functional.mse_loss(encoder(xb), yb)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -227,13 +173,6 @@ def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: boo
         save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
-
-
-def _fit_loss(pred: th.Tensor, target: th.Tensor, near_weight: float) -> th.Tensor:
-    """MSE, each cell weighted by 1 + near_weight * its true proximity (near obstacles)."""
-    if near_weight == 0.0:
-        return th.nn.functional.mse_loss(pred, target)
-    return ((1.0 + near_weight * target) * (pred - target) ** 2).mean()
 
 
 def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:

@@ -26,17 +26,13 @@ from typing import Any, ClassVar
 
 import yaml
 
-from mavca.expert import (
-    Expert,
-    check_clearance_gain,
-    check_path_gain,
-    check_path_room,
-    check_reach,
-    check_rollouts,
-)
-from mavca.policy import DEPTH_HEADS, ENCODER_DRIVERS, EXTRACTORS
+from mavca.expert import Expert, check_clearance_gain, check_path_gain, check_path_room
 
-ENCODER_AUGMENTATIONS = ("flip", "jitter")  # mavca.pretrain.AUGMENTATIONS implements them
+# The choices of the network sections; mavca.policy implements them (importing it here would
+# import torch with every profile; tests/test_profiles.py checks that the two agree).
+EXTRACTOR_NAMES = ("resnet34", "compact", "pretrained")  # = mavca.policy.EXTRACTORS
+ENCODER_DRIVERS = ("critic", "actor")  # the loss that trains an encoder actor and critic share
+DEPTH_HEADS = ("linear", "grid")  # what the pre-trained depth encoder gives SAC
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 PROFILE_NAMES = ("smoke", "cpu", "paper")
@@ -147,7 +143,7 @@ class PolicyArgs(_Section):
     """which loss trains a shared encoder: "critic", "actor", or "separate" encoders"""
 
     def check(self) -> None:
-        _choice(self.extractor, tuple(EXTRACTORS), "policy.extractor")
+        _choice(self.extractor, EXTRACTOR_NAMES, "policy.extractor")
         _choice(self.encoder_driver, DRIVERS, "policy.encoder_driver")
 
 
@@ -240,12 +236,6 @@ class PretrainArgs(_Section):
     """minibatch size of the fit"""
     learning_rate: float
     """Adam learning rate of the fit"""
-    augment: tuple[str, ...]
-    """minibatch augmentations of the fit, applied in this order: "flip" (mirror frame and
-    grid left-right), "jitter" (brightness and colour gains); [] for none"""
-    near_weight: float
-    """the fit weighs each cell's squared error by 1 + near_weight * its true proximity, so
-    that near obstacles count more (0: plain MSE); validation stays plain MSE"""
     val_fraction: float
     """share of frames (the last ones flown) held out to validate"""
     seed: int
@@ -255,8 +245,6 @@ class PretrainArgs(_Section):
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):
             _positive(getattr(self, key), f"pretrain.{key}")
         _choice(self.head, DEPTH_HEADS, "pretrain.head")
-        for name in self.augment:
-            _choice(name, ENCODER_AUGMENTATIONS, "pretrain.augment")
         if self.head == "grid" and self.embed_dim != self.grid[0] * self.grid[1]:
             raise ValueError(
                 f"pretrain.embed_dim must be rows * cols = {self.grid[0] * self.grid[1]} "
@@ -264,8 +252,6 @@ class PretrainArgs(_Section):
             )
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"pretrain.val_fraction must be in (0, 1), got {self.val_fraction}")
-        if not self.near_weight >= 0.0:
-            raise ValueError(f"pretrain.near_weight must be >= 0, got {self.near_weight}")
 
 
 @dataclass(frozen=True)
@@ -295,9 +281,6 @@ class WarmStartArgs(_Section):
     """minibatch of the fit"""
     bc_learning_rate: float
     """Adam learning rate of the fit"""
-    bc_near_weight: float
-    """each label of the fit weighs 1 + this * the nearest proximity (1 - d / depth_max) of its
-    frame's true depth grid, so that decisions near obstacles count more (0: plain MSE)"""
     log_std: float
     """the actor's log std after the fit (state-independent), where SAC starts from"""
     critic_warmup_steps: int
@@ -305,14 +288,6 @@ class WarmStartArgs(_Section):
     bc_weight: float
     """weight of the behaviour-cloning term in SAC's actor loss while fine-tuning, on the warm
     start's expert-labelled states (mavca.train.BCRegularizedSAC; 0: plain SAC)"""
-    privileged_critic: bool
-    """while fine-tuning, the critic reads the true depth grid and the state instead of the
-    encoder's grid and the state (an asymmetric actor-critic; mavca.policy.PrivilegedCriticPolicy);
-    the actor, and so the deployed policy, still sees only the encoder's features"""
-    offline_fraction: float | None
-    """share of every fine-tuning minibatch drawn from the warm start's transitions, kept in a
-    buffer of their own (RLPD's symmetric sampling: 0.5; mavca.replay); null: they share SAC's
-    replay buffer and are drawn as often as any transition there"""
     workers: int
     """processes that fly the warm-start episodes"""
     refit_epochs: int
@@ -325,17 +300,12 @@ class WarmStartArgs(_Section):
     (0: the encoder changes only after the last round)"""
     expert_temperature: float
     """softmin temperature of the expert's labels (mavca.expert; higher: smoother labels)"""
-    expert_rollouts: str
-    """the expert's candidates: "switch" (2.4 s), "brake" (4 s) or "track" (the "switch"
-    candidates scored by how closely they follow the plan's path; mavca.expert)"""
-    expert_reach: float | None
-    """metres ahead the expert plans on (mavca.expert.window; null: the whole corridor)"""
     expert_clearance_gain: float
     """weight of the clearance penalty in the expert plan's edge cost (mavca.expert; higher:
     the plan keeps more room around obstacles)"""
     expert_path_gain: float
     """weight [1/m^2] of the rollouts' squared distance to the plan's path, added to the
-    "switch" and "brake" candidates' scores (mavca.expert; 0: the cost-to-go alone)"""
+    candidates' scores (mavca.expert; 0: the cost-to-go alone)"""
     expert_path_room: float
     """the path term counts only where the plan's room is at least this [m] (0: everywhere)"""
     expert_structure_clearance: bool
@@ -347,8 +317,6 @@ class WarmStartArgs(_Section):
         mapped (a plain dict, so that warm-start workers can be sent it)."""
         return dict(
             temperature=self.expert_temperature,
-            rollouts=self.expert_rollouts,
-            reach=self.expert_reach,
             clearance_gain=self.expert_clearance_gain,
             path_gain=self.expert_path_gain,
             structure_clearance=self.expert_structure_clearance,
@@ -366,22 +334,13 @@ class WarmStartArgs(_Section):
             raise ValueError(
                 f"warm_start.expert_temperature must be >= 0, got {self.expert_temperature}"
             )
-        check_rollouts(self.expert_rollouts, "warm_start.expert_rollouts")
-        check_reach(self.expert_reach, "warm_start.expert_reach")
         check_clearance_gain(self.expert_clearance_gain, "warm_start.expert_clearance_gain")
         check_path_gain(self.expert_path_gain, "warm_start.expert_path_gain")
         check_path_room(self.expert_path_room, "warm_start.expert_path_room")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
-        if not self.bc_near_weight >= 0.0:
-            raise ValueError(f"warm_start.bc_near_weight must be >= 0, got {self.bc_near_weight}")
         if not self.bc_weight >= 0.0:
             raise ValueError(f"warm_start.bc_weight must be >= 0, got {self.bc_weight}")
-        if self.offline_fraction is not None and not 0.0 <= self.offline_fraction <= 1.0:
-            raise ValueError(
-                "warm_start.offline_fraction must be in [0, 1] or null, "
-                f"got {self.offline_fraction}"
-            )
         if not self.refit_epochs >= 0:
             raise ValueError(f"warm_start.refit_epochs must be >= 0, got {self.refit_epochs}")
         if not self.refit_round_epochs >= 0:
@@ -484,6 +443,39 @@ class Profile(_Section):
 
 ProfileSource = str | Path | Mapping | Profile  # a shipped name, a YAML path, the file's data
 
+# Options removed because no profile turned them on, with the value every saved run has: a
+# saved profile (data/models/*/profile.yaml) that holds one at that value still loads.
+REMOVED_KEYS: dict[str, Any] = {
+    "pretrain.augment": [],
+    "pretrain.near_weight": 0.0,
+    "warm_start.bc_near_weight": 0.0,
+    "warm_start.privileged_critic": False,
+    "warm_start.offline_fraction": None,
+    "warm_start.expert_rollouts": "switch",
+    "warm_start.expert_reach": None,
+}
+
+
+def drop_removed_keys(spec: Any, strict: bool = True) -> Any:
+    """A copy of a profile's data without the REMOVED_KEYS that hold their old value. Another
+    value is a ValueError (strict) or kept, so that a comparison reports it."""
+    if not isinstance(spec, Mapping):
+        return spec
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in spec.items()}
+    for dotted, off in REMOVED_KEYS.items():
+        section, key = dotted.split(".")
+        part = out.get(section)
+        if not isinstance(part, dict) or key not in part:
+            continue
+        if part[key] == off:
+            del part[key]
+        elif strict:
+            raise ValueError(
+                f"{dotted} was removed (no profile used it); only its old value {off!r} is "
+                f"accepted, got {part[key]!r}"
+            )
+    return out
+
 
 def load_profile(profile: ProfileSource) -> Profile:
     """A checked profile from a shipped name, a YAML path, a mapping of the file's shape, or a
@@ -501,7 +493,7 @@ def load_profile(profile: ProfileSource) -> Profile:
             f"unknown profile {profile!r}; valid profiles: {', '.join(PROFILE_NAMES)} "
             "(or a path to a .yaml file, or a mapping)"
         )
-    return _build(Profile, spec, "profile")
+    return _build(Profile, drop_removed_keys(spec), "profile")
 
 
 def with_changes(profile: ProfileSource, **changes: Any) -> Profile:

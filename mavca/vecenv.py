@@ -14,7 +14,6 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 from mavca.policy import DepthEncoder, to_nchw
-from mavca.pretrain import depth_targets
 from mavca.profiles import Profile
 from mavca.worlds import World, make_world
 
@@ -47,37 +46,16 @@ def held_out_worlds(n: int, first_seed: int) -> list[World]:
 
 
 class EncodeObservations(VecEnvWrapper):
-    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32).
+    """Replace {"image", "state"} by concat(frozen encoder embedding, state) (float32)."""
 
-    With `true_grid` = (grid, depth_max) the envs also render depth ({"image", "state",
-    "depth"}) and the true proximity grid of each frame (`mavca.pretrain.depth_targets`) is
-    appended: concat(embedding, state, true grid), the privileged columns that only the critic
-    of `mavca.policy.PrivilegedCriticPolicy` reads.
-    """
-
-    def __init__(
-        self,
-        venv: VecEnv,
-        encoder: DepthEncoder,
-        true_grid: tuple[tuple[int, int], float] | None = None,
-    ) -> None:
-        state_dim = venv.observation_space["state"].shape[0]
-        dim = encoder.embed_dim + state_dim
-        if true_grid is not None:
-            if "depth" not in venv.observation_space.spaces:
-                raise ValueError("true_grid needs envs made with with_depth=True")
-            dim += int(np.prod(true_grid[0]))
+    def __init__(self, venv: VecEnv, encoder: DepthEncoder) -> None:
+        dim = encoder.embed_dim + venv.observation_space["state"].shape[0]
         space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         super().__init__(venv, observation_space=space)
         self.encoder = encoder.eval().requires_grad_(False)
-        self.true_grid = true_grid
 
     def encode(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        features = encode_batch(self.encoder, obs["image"], obs["state"])
-        if self.true_grid is None:
-            return features
-        grids = depth_targets(np.asarray(obs["depth"]), *self.true_grid)
-        return np.concatenate([features, grids.reshape(len(features), -1)], axis=1)
+        return encode_batch(self.encoder, obs["image"], obs["state"])
 
     def reset(self) -> np.ndarray:
         return self.encode(self.venv.reset())

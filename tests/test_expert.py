@@ -49,12 +49,10 @@ def _state(world: World, position, velocity) -> dict:
     }
 
 
-def _fly(
-    world: World, v_d: float, seed: int, rollouts: str = "switch", reach=None, **kwargs
-) -> dict:
+def _fly(world: World, v_d: float, seed: int, **kwargs) -> dict:
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
     obs, info = env.reset(seed=seed)
-    expert, path, done = Expert(rollouts=rollouts, reach=reach, **kwargs), [], False
+    expert, path, done = Expert(**kwargs), [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         path.append(info["position"])
@@ -67,13 +65,10 @@ def _fly(
     }
 
 
-@pytest.mark.parametrize(
-    ("rollouts", "reach"), [("switch", None), ("brake", None), ("track", None), ("switch", 20)]
-)
-def test_expert_flies_through_the_gap_at_every_speed(rollouts, reach):
+def test_expert_flies_through_the_gap_at_every_speed():
     world = _gap_world(-4.0)
     for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):
-        run = _fly(world, v_d, seed, rollouts, reach)
+        run = _fly(world, v_d, seed)
         assert not run["collision"] and not run["deviation"], v_d
         near = run["path"][np.argmin(np.abs(run["path"][:, 0] - 15.0))]
         assert abs(near[1] + 4.0) < 1.5
@@ -88,17 +83,14 @@ def test_temperature_zero_takes_one_candidate_and_any_temperature_heads_for_the_
     from mavca.expert import EXPERT_LEVELS
 
     info = _state(_gap_world(-4.0), [4.0, 0.0, 0.0], [2.0, 0.0, 0.0])
-    for rollouts in ("switch", "brake", "track"):
-        argmin = Expert(temperature=0.0, rollouts=rollouts).act({}, info)
-        assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
-        for t in (0.0, 2.0, 6.0):  # towards the gap at y = -4
-            assert Expert(temperature=t, rollouts=rollouts).act({}, info)[1] < -0.1
+    argmin = Expert(temperature=0.0).act({}, info)
+    assert all(np.isclose(argmin[1:, None], EXPERT_LEVELS).any(axis=1))
+    for t in (0.0, 2.0, 6.0):  # towards the gap at y = -4
+        assert Expert(temperature=t).act({}, info)[1] < -0.1
     with pytest.raises(ValueError, match="temperature must be >= 0"):
         Expert(temperature=-1.0)
     with pytest.raises(ValueError, match="clearance_gain must be >= 0"):
         Expert(clearance_gain=-1.0)
-    with pytest.raises(ValueError, match=r"rollouts must be one of \('switch', 'brake', 'track'\)"):
-        Expert(rollouts="coast")
 
 
 def test_clearance_is_the_room_beyond_radius_and_margin():
@@ -119,25 +111,6 @@ def test_the_path_advances_one_cell_a_step_through_the_gap():
     assert np.allclose(at_wall, plan.ahead(np.zeros(3), 15.0))
     assert abs(at_wall[1] - 4.0) <= 1.0
     assert len(plan.path(np.array([X_MAX - 1.0, 0.0, 0.0]), 60)) < 61  # stops at the grid's end
-
-
-def test_track_rollouts_hold_the_line_in_an_empty_corridor():
-    """Known answer: nothing in the way, so the plan's path is the line, and the "track" expert
-    flies it (the "switch" expert, scored by the lopsided cost-to-go, climbs to 0.6 m above it
-    on average here, up to 1.5 m)."""
-    shell = tuple(scenes.corridor_shell(*scenes.EMPTY_MATERIALS))
-    world = World("open", shell, scenes.CORRIDOR_BOUNDS, X_MAX)
-    env = TeleopEnv(v_d=2.0, image_size=(9, 16), world=world)
-    obs, info = env.reset(seed=0)
-    expert, offsets, done = Expert(rollouts="track"), [], False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
-        offsets.append(info["position"] - info["reference"])
-        done = terminated or truncated
-    env.close()
-    settled = np.array(offsets)[int(10.0 * paper.F_S) :, 1:]  # after 10 s: the start offset gone
-    assert not info["collision"] and len(settled) > 0
-    assert np.abs(settled).mean(axis=0).max() < 0.15 and np.abs(settled).max() < 0.3
 
 
 def test_room_from_obstacles_only_leaves_the_line_free_of_penalty():
@@ -195,63 +168,3 @@ def test_the_path_term_can_be_kept_to_open_space():
     assert not np.array_equal(Expert(**{**kwargs, "path_gain": 0.0}).act({}, info), everywhere)
     with pytest.raises(ValueError, match="path_room must be >= 0"):
         Expert(path_room=-1.0)
-
-
-def test_brake_rollouts_end_near_the_manoeuvre():
-    """From lateral rest, every "brake" candidate ends its 4 s rollout within 7 m of its start
-    laterally and slower than 1 m/s (peak 2.9 m/s), where holding full jerk for 4 s travels
-    21 m: what lets it look further ahead than a held level without leaving the corridor."""
-    from mavca import dynamics
-    from mavca.expert import _BRAKE_FIRST, EXPERT_BRAKE_HORIZON, candidate_jerk
-
-    k = len(_BRAKE_FIRST)
-    pos, vel, acc = np.zeros((k, 3)), np.tile([2.0, 0.0, 0.0], (k, 1)), np.zeros((k, 3))
-    for step in range(EXPERT_BRAKE_HORIZON):
-        u = np.column_stack([np.zeros(k), candidate_jerk("brake", step, vel, acc)])
-        pos, vel, acc = dynamics.integrate_jerk(pos, vel, acc, u, paper.DT)
-    assert np.abs(pos[:, 1:]).max() < 7.0 and np.abs(vel[:, 1:]).max() < 1.0
-    held = dynamics.integrate_jerk(
-        np.zeros(3),
-        np.array([2.0, 0.0, 0.0]),
-        np.zeros(3),
-        np.array([0, paper.J_MAX, 0]),
-        EXPERT_BRAKE_HORIZON * paper.DT,
-    )[0]
-    assert held[1] > 20.0
-
-
-def test_a_windowed_plan_sees_only_what_lies_within_reach():
-    from mavca.expert import EXPERT_BEHIND, window
-
-    world = _gap_world(-4.0)  # the wall at x = 15
-    before, at = window(world, 0.0, 10.0), window(world, 6.0, 10.0)
-    assert before.x_max == 10.0 and before.bounds[0][0] == -EXPERT_BEHIND
-    assert at.x_max == 16.0 and at.bounds[0][0] == 6.0 - EXPERT_BEHIND
-    assert [p for p in at.primitives if p.label == "" and p.position[0] == 15.0]
-    assert not [p for p in before.primitives if p.position[0] == 15.0]  # not seen yet
-    assert window(world, 35.0, 10.0).x_max == X_MAX  # never past the world's end
-    # Before the wall is in reach the plan stays on the line; once it is, it heads for the gap.
-    expert = Expert(reach=10.0)
-    assert abs(expert.plan(world, 0.0).ahead(np.zeros(3), 8.0)[1]) <= 0.5
-    assert expert.plan(world, 6.0).ahead(np.array([6.0, 0, 0]), 9.0)[1] < -2.0
-    with pytest.raises(ValueError, match="reach must be None"):
-        Expert(reach=1.0)
-
-
-def test_a_student_aware_label_leans_to_the_students_way_round():
-    """A wide wall ahead, free on both sides: the plain label is one compromise; with `near`
-    (the student's own lateral/vertical jerk) it leans to the student's side, and with a very
-    wide `near_scale` it is the plain label again."""
-    shell = scenes.corridor_shell(*scenes.EMPTY_MATERIALS)
-    z, h = (paper.FLOOR_Z + scenes.CEILING_Z) / 2, paper.CORRIDOR_HEIGHT / 2
-    wall = Primitive("box", (15.0, 0.0, z), (0.2, 3.0, h))
-    world = World("wide", (*shell, wall), scenes.CORRIDOR_BOUNDS, X_MAX)
-    info = _state(world, [7.0, 0.0, 0.0], [2.0, 0.0, 0.0])
-    expert = Expert(temperature=6.0)
-    plain = expert.act({}, info)
-    left = expert.act({}, info, near=np.array([1.0, 0.0]))
-    right = expert.act({}, info, near=np.array([-1.0, 0.0]))
-    assert left[1] > plain[1] + 0.1 and right[1] < plain[1] - 0.1
-    assert left[0] == plain[0]  # the forward axis is the cascade's
-    wide = expert.act({}, info, near=np.array([1.0, 0.0]), near_scale=1e3)
-    assert np.allclose(wide, plain, atol=1e-4)

@@ -11,6 +11,7 @@ import yaml
 from stable_baselines3 import SAC
 
 from mavca import imitation
+from mavca.envs import TeleopEnv
 from mavca.profiles import load_profile
 from mavca.train import train
 
@@ -28,15 +29,10 @@ WARM = {
     "log_std": -2.0,
     "critic_warmup_steps": 5,
     "bc_weight": 0.4,
-    "privileged_critic": False,
-    "offline_fraction": None,
-    "bc_near_weight": 0.0,
     "workers": 1,
     "refit_epochs": 0,
     "refit_round_epochs": 0,
     "expert_temperature": 6.0,
-    "expert_rollouts": "switch",
-    "expert_reach": None,
     "expert_clearance_gain": 4.0,
     "expert_path_gain": 0.0,
     "expert_structure_clearance": True,
@@ -66,8 +62,8 @@ def test_collect_labels_every_step_with_the_expert_and_keeps_transitions():
 
 
 def test_collect_flies_the_expert_it_is_given():
-    with pytest.raises(ValueError, match="rollouts"):
-        imitation.collect(0, 5, (36, 64), (4, 8), 20.0, (2.0, 2.0), expert={"rollouts": "coast"})
+    with pytest.raises(ValueError, match="temperature must be >= 0"):
+        imitation.collect(0, 5, (36, 64), (4, 8), 20.0, (2.0, 2.0), expert={"temperature": -1})
     kwargs = dict(speeds=(2.0, 2.0), noise_std=(0.0, 0.0))
     argmin = imitation.collect(0, 5, (9, 16), (4, 8), 20.0, expert={"temperature": 0.0}, **kwargs)
     softmin = imitation.collect(0, 5, (9, 16), (4, 8), 20.0, expert={"temperature": 6.0}, **kwargs)
@@ -86,41 +82,6 @@ def test_fit_actor_reduces_the_imitation_error():
         assert th.allclose(actor(th.as_tensor(x[:4])), sb3)
 
 
-def test_weighted_fit_settles_on_the_weighted_mean_of_conflicting_labels():
-    """One input, labels +0.5 (weight 3) and -0.5 (weight 1): the weighted MSE's minimiser is
-    their weighted mean, 0.25; unweighted it is 0."""
-    x = np.zeros((256, 3), np.float32)
-    y = np.where(np.arange(256)[:, None] % 2 == 0, 0.5, -0.5).astype(np.float32)
-    weights = np.where(np.arange(256) % 2 == 0, 3.0, 1.0)
-    for w, expected in ((weights, 0.25), (None, 0.0)):
-        model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=1)
-        actor = imitation.Actor(model.policy.actor)
-        imitation.fit_actor(actor, x, y, 60, 64, 1e-2, weights=w)
-        with th.no_grad():
-            out = actor(th.as_tensor(x[:1])).item()
-        assert out == pytest.approx(expected, abs=0.03)
-    with pytest.raises(ValueError, match="bc_near_weight must be >= 0"):
-        _profile(bc_near_weight=-1.0)
-    with pytest.raises(ValueError, match="MSE loss only"):
-        l1 = th.nn.functional.l1_loss
-        imitation.fit_actor(actor, x, y, 1, 64, 1e-2, loss_fn=l1, weights=weights)
-
-
-def test_warm_start_weighs_the_labels_near_obstacles(tmp_path, monkeypatch):
-    calls = []
-    fit = imitation.fit_actor
-
-    def spy(*args, **kwargs):
-        calls.append(kwargs.get("weights"))
-        return fit(*args, **kwargs)
-
-    monkeypatch.setattr(imitation, "fit_actor", spy)
-    imitation.warm_start(_profile(bc_near_weight=4.0), tmp_path, log=lambda *_: None)
-    assert [len(w) for w in calls] == [60, 90]  # demonstrations, then + one DAgger round
-    assert all(1.0 <= w.min() and w.max() <= 5.0 for w in calls)
-    assert calls[1].max() > calls[1].min()  # the nearest obstacle differs between frames
-
-
 def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
     prof = _profile()
     path = train(prof, tmp_path, progress_bar=False)
@@ -129,7 +90,22 @@ def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
     assert report["rounds"][1]["samples"] == 90
     steps = [int(r["step"]) for r in _eval_rows(tmp_path)]
     assert steps[0] == 0  # the warm-started actor is a checkpoint candidate
-    assert SAC.load(path, device="cpu").predict  # deployable pixel policy
+    # the deployable pixel policy acts as the trained feature model on the encoder's features
+    from mavca.checkpoints import latest_checkpoint
+    from mavca.heldout import Controller
+    from mavca.policy import load_depth_encoder
+
+    ckpt = tmp_path / "checkpoints"
+    final = SAC.load(ckpt / latest_checkpoint(ckpt)["model"], device="cpu")
+    pixel = SAC.load(path, device="cpu")
+    on_features = Controller(final, load_depth_encoder(tmp_path / "encoder.pt"))
+    env = TeleopEnv(image_size=tuple(prof.env.image_size))
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        expected = on_features(obs)
+        assert np.allclose(pixel.predict(obs, deterministic=True)[0], expected, atol=1e-5)
+        obs = env.step(expected)[0]
+    env.close()
     with np.load(tmp_path / "transitions.npz") as z:
         assert len(z["reward"]) == 90 and z["obs"].shape[1] == z["next_obs"].shape[1]
     # shipping compresses the zip's members, and the weights are the same
@@ -205,7 +181,7 @@ def test_warm_start_needs_the_pretrained_extractor():
 
 
 def test_bc_term_pulls_the_actor_to_the_expert_labels_and_is_not_saved(tmp_path):
-    from mavca.train import BCRegularizedSAC
+    from mavca.bc_sac import BCRegularizedSAC
 
     def fitted(weight: float) -> float:
         model = BCRegularizedSAC(
@@ -267,85 +243,3 @@ def test_offline_features_equal_those_flown_across_episode_and_worker_ends(tmp_p
     offline = imitation._features(flown, encoder)
     assert np.allclose(offline["feature"], flown["feature"], atol=1e-5)
     assert np.allclose(offline["next_feature"], flown["next_feature"], atol=1e-5)
-
-
-def test_privileged_critic_reads_the_true_grid_and_the_actor_does_not(tmp_path):
-    """warm_start.privileged_critic: the warm start keeps every step's true depth grid, SAC's
-    replay holds [embedding, state, true grid], the critic reads the grid and the state, the
-    actor the embedding and the state; the shipped pixel policy acts on RGB + state alone."""
-    from mavca.train import feature_columns
-
-    prof = _profile(privileged_critic=True)
-    path = train(prof, tmp_path, progress_bar=False)
-    with np.load(tmp_path / "transitions.npz") as z:
-        grid, next_grid, obs = z["grid"], z["next_grid"], z["obs"]
-        ends = z["terminated"] | z["truncated"]
-    assert grid.shape == (90, 32) and next_grid.shape == grid.shape
-    assert np.all((grid >= 0) & (grid <= 1)) and grid.max() > 0
-    steps = np.flatnonzero(~ends[:-1])  # within one episode of one collection
-    assert np.allclose(next_grid[steps[:20]], grid[steps[:20] + 1])
-    demos = imitation.collect_demonstrations(prof, 60, 1, 0)
-    assert np.allclose(grid[:60], demos["target"].reshape(60, -1))
-
-    model = SAC.load(tmp_path / "checkpoints" / "best_model.zip", device="cpu")
-    actor_cols, critic_cols = feature_columns(prof)
-    n_embed = prof.pretrain.embed_dim
-    assert model.observation_space.shape == (n_embed + 12 + 32,)
-    assert critic_cols[:32] == list(range(n_embed + 12, n_embed + 44))
-    from mavca.train import latest_checkpoint
-
-    model.load_replay_buffer(
-        tmp_path / "checkpoints" / latest_checkpoint(tmp_path / "checkpoints")["buffer"]
-    )
-    replay = model.replay_buffer.observations[:, 0]  # the warm start's transitions come first
-    assert np.allclose(replay[:60], np.concatenate([obs[:60], grid[:60]], axis=1))
-    online = replay[90 : model.replay_buffer.pos, n_embed + 12 :]  # flown by SAC, true grids
-    assert len(online) > 0 and np.all((online >= 0) & (online <= 1)) and online.max() > 0
-    x = th.as_tensor(np.concatenate([obs[:8], grid[:8]], axis=1))
-    a = th.as_tensor(np.zeros((8, 3), np.float32))
-    with th.no_grad():
-        act = model.policy.actor(x, deterministic=True)
-        other_grid = x.clone()
-        other_grid[:, n_embed + 12 :] = 1.0 - other_grid[:, n_embed + 12 :]
-        assert th.allclose(model.policy.actor(other_grid, deterministic=True), act)
-        q = model.policy.critic(x, a)[0]
-        assert not th.allclose(model.policy.critic(other_grid, a)[0], q)
-        other_embed = x.clone()
-        other_embed[:, :n_embed] = 0.0
-        assert th.allclose(model.policy.critic(other_embed, a)[0], q)
-    pixel = SAC.load(path, device="cpu")
-    assert set(pixel.observation_space.spaces) == {"image", "state"}
-    assert _eval_rows(tmp_path)[0]["step"] in ("0", 0)
-
-
-def test_privileged_critic_needs_the_true_grids(tmp_path):
-    from mavca.train import privileged_critic
-
-    np.savez(tmp_path / "t.npz", **{k: np.zeros((2, 3)) for k in imitation.BUFFER_KEYS})
-    with pytest.raises(ValueError, match="no true depth grids"):
-        imitation.fill_replay_buffer(None, tmp_path / "t.npz", true_grid=True)
-    assert privileged_critic(_profile(privileged_critic=True))
-    assert not privileged_critic(_profile())
-
-
-def test_symmetric_sampling_keeps_the_warm_start_apart_and_resumes_with_it(tmp_path):
-    from mavca.replay import MixedReplayBuffer
-    from mavca.train import latest_checkpoint
-
-    prof = _profile(offline_fraction=0.5)
-    train(prof, tmp_path, progress_bar=False)
-    model = SAC.load(tmp_path / "checkpoints" / "best_model.zip", device="cpu")
-    ckpt = tmp_path / "checkpoints"
-    model.load_replay_buffer(ckpt / latest_checkpoint(ckpt)["buffer"])
-    buffer = model.replay_buffer
-    assert isinstance(buffer, MixedReplayBuffer) and buffer.offline.size() == 90
-    assert buffer.size() == 40  # SAC's own steps only
-    with np.load(tmp_path / "transitions.npz") as z:
-        assert np.allclose(buffer.offline.observations[:90, 0], z["obs"])
-    from mavca.profiles import with_changes
-
-    train(with_changes(prof, total_steps=60), tmp_path, resume=True, progress_bar=False)
-    model.load_replay_buffer(ckpt / latest_checkpoint(ckpt)["buffer"])
-    assert model.replay_buffer.offline.size() == 90 and model.replay_buffer.size() == 60
-    with pytest.raises(ValueError, match="offline_fraction must be in"):
-        _profile(offline_fraction=1.5)

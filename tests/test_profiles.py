@@ -2,6 +2,9 @@
 ValueErrors naming the valid ones; changes are checked like the files."""
 
 import dataclasses
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -88,18 +91,6 @@ def test_bad_values_name_the_valid_ones(changes, message):
         P.with_changes("smoke", **changes)
 
 
-def test_bad_expert_rollouts_name_the_valid_ones():
-    valid = r"\('switch', 'brake', 'track'\)"
-    with pytest.raises(ValueError, match=r"expert_rollouts must be one of " + valid):
-        P.with_changes("cpu", warm_start={"expert_rollouts": "coast"})
-
-
-@pytest.mark.parametrize("reach", [2.0, -1.0, "far"])
-def test_bad_expert_reach_names_the_valid_ones(reach):
-    with pytest.raises(ValueError, match=r"expert_reach must be"):
-        P.with_changes("cpu", warm_start={"expert_reach": reach})
-
-
 def test_expert_clearance_gain_is_checked_and_reaches_the_expert():
     from mavca.imitation import collect_kwargs
 
@@ -125,14 +116,6 @@ def test_expert_path_gain_and_structure_clearance_are_checked_and_reach_the_expe
     )
     kwargs = collect_kwargs(prof)["expert"]
     assert kwargs["path_gain"] == 0.3 and kwargs["structure_clearance"] is False
-
-
-def test_expert_reach_reaches_the_expert():
-    from mavca.imitation import collect_kwargs
-
-    assert collect_kwargs(P.load_profile("cpu"))["expert"]["reach"] is None
-    prof = P.with_changes("cpu", warm_start={"expert_reach": 20})
-    assert collect_kwargs(prof)["expert"]["reach"] == 20.0
 
 
 def test_with_changes_updates_only_what_it_names_and_profiles_are_frozen():
@@ -164,8 +147,6 @@ def test_gym_kwargs_of_the_env_section():
 def test_warm_start_expert_carries_every_expert_setting():
     changes = {
         "expert_temperature": 3.0,
-        "expert_rollouts": "brake",
-        "expert_reach": 12.0,
         "expert_clearance_gain": 8.0,
         "expert_path_gain": 0.3,
         "expert_structure_clearance": False,
@@ -174,11 +155,49 @@ def test_warm_start_expert_carries_every_expert_setting():
     expert = P.with_changes("cpu", warm_start=changes).warm_start.expert()
     got = (
         expert.temperature,
-        expert.rollouts,
-        expert.reach,
         expert.clearance_gain,
         expert.path_gain,
         expert.structure_clearance,
         expert.path_room,
     )
     assert got == tuple(changes.values())
+
+
+@pytest.mark.parametrize("dotted", sorted(P.REMOVED_KEYS))
+def test_a_removed_key_loads_at_its_old_value_only(dotted):
+    section, key = dotted.split(".")
+    saved = P.load_profile("cpu").to_dict()
+    saved[section][key] = P.REMOVED_KEYS[dotted]
+    assert P.load_profile(saved) == P.load_profile("cpu")
+    saved[section][key] = 1.5
+    with pytest.raises(ValueError, match=rf"{dotted} was removed .* got 1.5"):
+        P.load_profile(saved)
+
+
+SHIPPED = sorted((Path(__file__).resolve().parents[1] / "data" / "models").rglob("profile.yaml"))
+
+
+@pytest.mark.parametrize("saved", SHIPPED, ids=lambda p: p.parent.name)
+def test_a_shipped_models_profile_loads_and_is_its_profile_today(saved):
+    from mavca.checkpoints import profile_differences
+
+    run = P.load_profile(str(saved))
+    assert profile_differences(saved, P.with_changes(run.name, seed=run.seed)) == []
+
+
+def test_shipped_models_have_profiles():
+    assert len(SHIPPED) >= 4  # data/models/cpu and its three training seeds
+
+
+def test_profiles_import_without_torch():
+    code = "import mavca.profiles, sys; assert 'torch' not in sys.modules, 'torch imported'"
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_network_choices_are_those_the_policy_implements():
+    from mavca import policy
+
+    assert tuple(policy.EXTRACTORS) == P.EXTRACTOR_NAMES
+    assert policy.ENCODER_DRIVERS == P.ENCODER_DRIVERS and policy.DEPTH_HEADS == P.DEPTH_HEADS

@@ -455,26 +455,22 @@ def test_a_key_added_later_at_its_old_behaviour_does_not_make_a_run_stale(tmp_pa
     from mavca import train
     from mavca.profiles import with_changes
 
-    old = with_changes(
-        "cpu",
-        pretrain={"near_weight": 0.0},
-        warm_start={"refit_epochs": 0, "refit_round_epochs": 0},
-    )
+    old = with_changes("cpu", warm_start={"refit_epochs": 0, "refit_round_epochs": 0})
     saved = old.to_dict()
-    del saved["pretrain"]["near_weight"]  # saved before the keys existed
-    del saved["warm_start"]["refit_epochs"]
+    del saved["warm_start"]["refit_epochs"]  # saved before the keys existed
     del saved["warm_start"]["refit_round_epochs"]
+    saved["pretrain"]["near_weight"] = 0.0  # saved before the key was removed, at its old value
     path = tmp_path / "profile.yaml"
     path.write_text(yaml.safe_dump(saved))
     assert train.profile_differences(path, old) == []
-    changed = with_changes(
-        old, pretrain={"near_weight": 4.0}, warm_start={"refit_epochs": 5, "refit_round_epochs": 2}
-    )
+    changed = with_changes(old, warm_start={"refit_epochs": 5, "refit_round_epochs": 2})
     assert train.profile_differences(path, changed) == [
-        "pretrain.near_weight",
         "warm_start.refit_epochs",
         "warm_start.refit_round_epochs",
     ]
+    saved["pretrain"]["near_weight"] = 4.0  # a run that used the removed option differs
+    path.write_text(yaml.safe_dump(saved))
+    assert train.profile_differences(path, old) == ["pretrain.near_weight"]
 
 
 def test_the_memory_guard_is_one_line(tmp_path, monkeypatch, capsys):

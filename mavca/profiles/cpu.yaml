@@ -62,8 +62,6 @@ pretrain:
   epochs: 20
   batch_size: 128
   learning_rate: 1.0e-3
-  augment: []                  # minibatch augmentation: none, or any of "flip", "jitter"
-  near_weight: 0.0              # loss weight 1 + this * true proximity per cell (0: MSE)
   val_fraction: 0.1
   seed: 0
 
@@ -78,20 +76,15 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   bc_epochs: 15
   bc_batch_size: 256
   bc_learning_rate: 1.0e-3
-  bc_near_weight: 0.0           # label weight 1 + this * the frame's nearest true proximity (0: MSE)
   log_std: -2.0                 # SAC starts from a narrow policy around the fitted mean
   critic_warmup_steps: 5000     # critic-only updates on the warm-start transitions
   bc_weight: 0.4                # TD3+BC's alpha = 2.5: L = (a log pi - Q) / mean|Q| + 0.4 BC
-  privileged_critic: false      # true: the critic reads the true depth grid (asymmetric)
-  offline_fraction: null        # share of each SAC batch from the warm start (null: one buffer)
   workers: 2
   refit_epochs: 5               # encoder epochs on demonstrations + DAgger frames after DAgger (0: none)
   refit_round_epochs: 2         # the same between DAgger rounds, before the next is flown (0: none)
   expert_temperature: 6.0       # softmin of the expert's candidates: smoother labels than 2
-  expert_rollouts: switch       # the expert's candidates: switch (2.4 s) | brake (4 s)
-  expert_reach: null            # metres ahead the expert plans on (null: the whole corridor)
   expert_clearance_gain: 12.0   # weight of the plan's clearance penalty (more: more room kept)
-  expert_path_gain: 0.1         # [1/m^2] weight of the distance to the plan's path (switch, brake)
+  expert_path_gain: 0.1         # [1/m^2] weight of the distance to the plan's path
   expert_path_room: 1.5         # [m] the path term counts only where the room is at least this (0: everywhere)
   expert_structure_clearance: true  # floor, walls, ceiling count in the clearance penalty
 

@@ -59,8 +59,6 @@ pretrain:
   epochs: 1
   batch_size: 64
   learning_rate: 1.0e-3
-  augment: []                  # minibatch augmentation: none, or any of "flip", "jitter"
-  near_weight: 0.0              # loss weight 1 + this * true proximity per cell (0: MSE)
   val_fraction: 0.2
   seed: 0
 

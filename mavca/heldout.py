@@ -1,0 +1,141 @@
+"""The held-out evaluation during training: every `eval.freq` steps one deterministic
+episode per held-out training-like corridor (never TL1-TL4), logged, appended to eval.csv, and
+the best model so far kept as checkpoints/best_model.zip."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+
+from mavca import metrics
+from mavca.atomic import write_atomic
+from mavca.checkpoints import save_atomic
+from mavca.policy import DepthEncoder
+from mavca.profiles import Profile
+from mavca.vecenv import encode_batch, held_out_worlds
+
+MAVCA_ENV = "mavca/Teleop-v0"
+EVAL_COLUMNS = ("step", "time", "success_rate", "collision_rate", "mean_steps", "mean_return")
+
+
+class Controller:
+    """obs dict -> deterministic action, for either kind of trained model."""
+
+    def __init__(self, model: SAC, encoder: DepthEncoder | None = None) -> None:
+        self.model, self.encoder = model, encoder
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.encoder is not None:
+            obs = encode_batch(self.encoder, obs["image"][None], obs["state"][None])[0]
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
+    """One deterministic episode: success (no collision, no deviation), steps, return."""
+    obs, info = env.reset(seed=seed)
+    ret, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(controller(obs))
+        ret, steps, done = ret + float(reward), steps + 1, terminated or truncated
+    return {
+        "success": bool(metrics.success(info)),
+        "steps": steps,
+        "return": ret,
+        "collision": bool(info.get("collision", False)),
+    }
+
+
+def eval_rank(row: dict) -> tuple[float, float]:
+    """How held-out evaluations are compared: success rate, then mean return (eq. 8), so that
+    among checkpoints that all fail the one that flies farther and closer to the line wins."""
+    return (float(row["success_rate"]), float(row["mean_return"]))
+
+
+class HeldOutEval(BaseCallback):
+    """Every `freq` steps: one episode per held-out corridor; log, append to eval.csv, keep best."""
+
+    def __init__(
+        self, profile: Profile, out_dir: Path, encoder: DepthEncoder | None, at_start: bool = False
+    ) -> None:
+        super().__init__()
+        self.freq, self.out_dir, self.encoder = profile.eval.freq, out_dir, encoder
+        self.at_start = at_start  # also evaluate before the first step (a warm-started actor)
+        self.profile = profile
+        self.envs: list[gym.Env] | None = None
+        self.next_eval = 0
+
+    def _on_training_start(self) -> None:
+        ev = self.profile.eval
+        if self.envs is None:
+            if self.profile.env.id == MAVCA_ENV:
+                worlds = held_out_worlds(ev.n_worlds, ev.first_seed)
+            else:  # another env (tests): its own default instance, reset with the eval seeds
+                worlds = [None] * ev.n_worlds
+            self.envs = [
+                gym.make(
+                    self.profile.env.id,
+                    **self.profile.env.gym_kwargs(eval_noise=ev.eval_noise, world=w),
+                )
+                for w in worlds
+            ]
+        self.next_eval = (self.num_timesteps // self.freq + 1) * self.freq
+        if self.at_start:
+            self.evaluate()
+            self.at_start = False
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_eval:
+            self.evaluate()
+            self.next_eval += self.freq
+        return True
+
+    def evaluate(self) -> dict:
+        controller = Controller(self.model, self.encoder)
+        first = self.profile.eval.first_seed
+        runs = [run_episode(env, controller, seed=first + k) for k, env in enumerate(self.envs)]
+        row = {
+            "step": self.num_timesteps,
+            "time": round(time.time(), 1),
+            "success_rate": float(np.mean([r["success"] for r in runs])),
+            "collision_rate": float(np.mean([r["collision"] for r in runs])),
+            "mean_steps": float(np.mean([r["steps"] for r in runs])),
+            "mean_return": float(np.mean([r["return"] for r in runs])),
+        }
+        for key in ("success_rate", "collision_rate", "mean_steps", "mean_return"):
+            self.logger.record(f"eval/{key}", row[key])
+        rows = read_eval_csv(self.out_dir / "eval.csv")
+        if not rows or eval_rank(row) >= max(eval_rank(r) for r in rows):
+            save_atomic(self.model, self.out_dir / "checkpoints" / "best_model.zip")
+        _write_eval_csv(self.out_dir / "eval.csv", [*rows, row])
+        return row
+
+    def _on_training_end(self) -> None:
+        for env in self.envs or []:
+            env.close()
+        self.envs = None
+
+
+def read_eval_csv(path: Path) -> list[dict]:
+    """Rows of eval.csv as dicts of floats (empty when absent)."""
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    for row in rows:
+        row["step"] = int(row["step"])
+    return rows
+
+
+def _write_eval_csv(path: Path, rows: list[dict]) -> None:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EVAL_COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(path, text.getvalue())
