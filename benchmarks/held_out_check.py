@@ -1,7 +1,7 @@
 """Compare policies on more held-out training-like corridors than training's evaluation uses.
 
 Training picks its checkpoint on 30 held-out corridors (the cpu profile's `eval`: generator
-seeds 2·10^6 ... 2·10^6 + 29; before this landing 10 from 10^6) at 2 m/s, one trial each. To
+seeds 2·10^6 ... 2·10^6 + 29; until 2026-12-14 10 from 10^6) at 2 m/s, one trial each. To
 choose between two training routes without looking at Table I, this flies each policy on
 `--worlds` other corridors (seeds from 10^6 + 10, never used for training or for picking a
 checkpoint, never TL/TU/FP/PG) at each speed, one noisy trial each (trial seed k), on two
