@@ -2,7 +2,7 @@
 
 The first block is what the paper states (Brilli et al., ICRA 2023; section and equation
 numbers are the paper's). The second block is what the paper leaves open: each value there is a
-reconstruction [R], its reason in the comment beside it and in the README ("What the paper
+reconstruction [R], its reason in the comment beside it and in docs/deviations.md ("What the paper
 leaves open"). The SAC hyperparameters the paper states (Sec. IV-A.3: Adam, batch 256, 10^6
 steps, MLPs 256-128-64, ResNet-34) live in the `paper` profile, mavca/profiles/paper.yaml.
 """

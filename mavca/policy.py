@@ -16,7 +16,7 @@ either layout (H, W, 3) or (3, H, W); scaling and normalisation happen inside.
 Baselines3's own ``share_features_extractor=True`` trains the shared encoder through the actor
 loss only; here ``encoder_driver="critic"`` (the default) trains it through the TD loss of the
 critic instead, and the actor sees detached features, as in SAC-AE / DrQ. The measurement behind
-that choice is in the README.
+that choice is in docs/experiments.md.
 """
 
 from __future__ import annotations

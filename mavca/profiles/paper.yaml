@@ -26,7 +26,7 @@ policy:
     weights_path: cache/resnet34-b627a593.pth   # torchvision's ImageNet file, if present
     freeze_bn: null             # null: keep ImageNet BN statistics when the weights are loaded
   net_arch: [256, 128, 64]      # Fig. 2 / Sec. III-D
-  encoder_driver: critic        # the shared CNN is trained by the critic's TD loss (README)
+  encoder_driver: critic        # the shared CNN is trained by the critic's TD loss (docs/experiments.md)
 
 sac:
   learning_rate: 3.0e-4         # SB3 default; Adam (Sec. IV-A.3)
