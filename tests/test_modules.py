@@ -1,6 +1,6 @@
 """The package's shape: no two modules import each other, directly or through others (lazy
 imports inside functions count too; a module's `if __name__ == "__main__":` block does not,
-since it runs as __main__)."""
+since it runs as __main__); and the documentation rules (README length, deviations complete)."""
 
 import ast
 from pathlib import Path
@@ -96,3 +96,26 @@ def test_no_module_imports_itself_through_others():
 
 def test_train_stays_a_short_module():
     assert len((ROOT / "mavca" / "train.py").read_text().splitlines()) <= 600
+
+
+def _reconstructed_constants() -> list[str]:
+    """The names paper.py defines in its block of reconstructed [R] values."""
+    text = (ROOT / "mavca" / "paper.py").read_text()
+    block = text.split("# --- Reconstructed [R]", 1)[1]
+    tree = ast.parse(block.split("\n", 1)[1])
+    return [t.id for node in tree.body if isinstance(node, ast.Assign) for t in node.targets]
+
+
+def test_every_reconstructed_constant_has_its_reason_in_the_deviations_page():
+    names = _reconstructed_constants()
+    page = (ROOT / "docs" / "deviations.md").read_text()
+    assert "MAV_RADIUS" in names and len(names) > 20
+    assert [n for n in names if n not in page] == []
+
+
+def test_the_readme_is_a_manual_with_its_two_commands_first():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 300
+    assert lines[3].startswith("./reproduce.sh          #")
+    assert lines[4].startswith("./reproduce.sh test     #")
+    assert "## Results" in lines
