@@ -61,7 +61,7 @@ def is_trained(profile: Profile, models_root: str | Path, seed: int) -> bool:
     same hyperparameters (a model shipped before the profile changed is trained again)."""
     from mavca import models
     from mavca.profiles import with_changes
-    from mavca.train import profile_differences
+    from mavca.checkpoints import profile_differences
 
     shipped = model_dir(models_root, seed)
     info = models.info(shipped)

@@ -153,6 +153,7 @@ def test_open_space_converges_onto_the_line():
     env.close()
 
 
+@pytest.mark.slow
 def test_empty_corridor_holds_the_line():
     # The floor, 1.7 m below the sphere, lies inside delta_2 and in view ahead, so the cushion
     # stays on: it brakes a little and lifts a little (measured: ~0.9 m behind, ~0.45 m up).

@@ -197,6 +197,7 @@ def test_reused_probes_follow_each_query():
     assert c.collides([8.8, 0.0, 0.0]) and not c.collides([8.0, 0.0, 0.0])
 
 
+@pytest.mark.slow
 def test_sweeps_do_not_grow_memory():
     """python-fcl leaks 32 bytes per CollisionObject freed; sweeps reuse their probes."""
 
@@ -228,6 +229,7 @@ def test_recycled_shapes_take_the_new_world_geometry():
         del small
 
 
+@pytest.mark.slow
 def test_rebuilding_colliders_does_not_grow_memory():
     def rss_mb():
         with open("/proc/self/statm") as f:

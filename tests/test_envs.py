@@ -61,6 +61,7 @@ def test_spaces_and_info_keys():
     env.close()
 
 
+@pytest.mark.slow
 def test_same_seed_same_episode_bit_for_bit():
     def rollout(seed):
         env = make(scenario="train")

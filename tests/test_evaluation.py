@@ -44,6 +44,7 @@ def test_csv_write_is_atomic(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
 
 
+@pytest.mark.slow
 def test_apf_trials_resume(tmp_path, monkeypatch):
     df = evaluation.run_trials(
         "apf", "PG", 3.5, n_trials=2, seed=7, out_dir=tmp_path, image_size=SMALL, progress=False
@@ -86,6 +87,7 @@ def test_apf_trials_resume(tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(third[same], again[same], check_dtype=False)
 
 
+@pytest.mark.slow
 def test_parallel_matches_serial(tmp_path):
     kw = dict(n_trials=2, seed=3, image_size=SMALL, progress=False)
     serial = evaluation.run_trials("apf", "PG", 3.5, out_dir=tmp_path / "a", workers=1, **kw)
@@ -94,6 +96,7 @@ def test_parallel_matches_serial(tmp_path):
     pd.testing.assert_frame_equal(serial[cols], parallel[cols])
 
 
+@pytest.mark.slow
 def test_sac_policy_trials(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import SAC

@@ -49,6 +49,7 @@ def volatile_keys(nb: dict) -> list[str]:
     return found
 
 
+@pytest.mark.slow
 def test_two_runs_write_the_same_bytes_once_stripped(tmp_path):
     import papermill as pm
 

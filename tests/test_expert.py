@@ -65,6 +65,7 @@ def _fly(world: World, v_d: float, seed: int, **kwargs) -> dict:
     }
 
 
+@pytest.mark.slow
 def test_expert_flies_through_the_gap_at_every_speed():
     world = _gap_world(-4.0)
     for v_d, seed in zip(paper.EVAL_SPEEDS, (0, 1, 2), strict=True):

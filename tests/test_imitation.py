@@ -82,6 +82,7 @@ def test_fit_actor_reduces_the_imitation_error():
         assert th.allclose(actor(th.as_tensor(x[:4])), sb3)
 
 
+@pytest.mark.slow
 def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
     prof = _profile()
     path = train(prof, tmp_path, progress_bar=False)
@@ -121,6 +122,7 @@ def test_train_with_a_warm_start_evaluates_it_first_and_ships(tmp_path):
     assert policy_fingerprint(models.load(tmp_path / "shipped")) == policy_fingerprint(best)
 
 
+@pytest.mark.slow
 def test_warm_start_refits_the_encoder_on_the_dagger_frames(tmp_path):
     from mavca.imitation import warm_start
 
@@ -145,6 +147,7 @@ def test_warm_start_refits_the_encoder_on_the_dagger_frames(tmp_path):
         _profile(refit_epochs=-1)
 
 
+@pytest.mark.slow
 def test_warm_start_refits_the_encoder_between_dagger_rounds(tmp_path):
     from mavca.imitation import warm_start
     from mavca.policy import load_depth_encoder
@@ -180,6 +183,7 @@ def test_warm_start_needs_the_pretrained_extractor():
         _profile(beta=1.5)
 
 
+@pytest.mark.slow
 def test_bc_term_pulls_the_actor_to_the_expert_labels_and_is_not_saved(tmp_path):
     from mavca.bc_sac import BCRegularizedSAC
 
@@ -211,6 +215,7 @@ def test_bc_term_pulls_the_actor_to_the_expert_labels_and_is_not_saved(tmp_path)
     assert loaded.demo_obs is None  # the demonstrations stay in transitions.npz
 
 
+@pytest.mark.slow
 def test_offline_features_equal_those_flown_across_episode_and_worker_ends(tmp_path):
     """The next-step features rebuilt from each frame once (`_features`) are those the DAgger
     actor saw when it flew, across collisions and the ends of both workers' collections."""

@@ -71,6 +71,7 @@ def test_evaluation_corridors_have_no_free_lane(name):
     assert not free.any()
 
 
+@pytest.mark.slow
 def test_no_lane_is_free_in_more_than_a_tenth_of_training_corridors():
     rng = np.random.default_rng(0)
     counts = None
@@ -119,6 +120,7 @@ def test_corridors_hold_barriers_of_their_catalog():
     assert make_world("TL1").meta["barriers"].count("partition_wall") >= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PROBES)
 def test_probes_are_passable_and_block_the_line(name):
     world = probe_world(name)

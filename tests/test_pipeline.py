@@ -18,6 +18,7 @@ def test_stage_names():
         pipeline.check_stage("05")
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_arguments():
     for args in (["--profile", "nope"], ["--only", "plots"]):
         out = subprocess.run(
@@ -51,6 +52,7 @@ def test_a_parameter_the_notebook_does_not_declare_is_an_error(monkeypatch):
         pipeline.stage_parameters("cpu", "02_evaluate")
 
 
+@pytest.mark.slow
 def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
     ran = pipeline.run("smoke", out_root=tmp_path)
     assert ran == list(pipeline.STAGES)

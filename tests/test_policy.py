@@ -73,6 +73,7 @@ def test_resnet34_matches_torchvision_layout():
     assert model(th.zeros(2, 3, 64, 64)).shape == (2, 512)
 
 
+@pytest.mark.slow
 def test_resnet34_loader_roundtrip_drops_fc(tmp_path):
     th.manual_seed(0)
     source = ResNet34()
@@ -87,6 +88,7 @@ def test_resnet34_loader_roundtrip_drops_fc(tmp_path):
         assert th.equal(target.state_dict()[key], value), key
 
 
+@pytest.mark.slow
 def test_resnet34_loader_rejects_wrong_keys_and_shapes(tmp_path):
     state = ResNet34().state_dict()
     state["layer9.0.conv1.weight"] = state.pop("layer1.0.conv1.weight")
@@ -102,6 +104,7 @@ def test_resnet34_loader_rejects_wrong_keys_and_shapes(tmp_path):
         load_resnet34_weights(ResNet34(), tmp_path / "bad_shape.pth")
 
 
+@pytest.mark.slow
 def test_resnet34_extractor_normalises_and_concatenates(tmp_path):
     space = obs_space(32, 48)
     th.save(ResNet34().state_dict(), tmp_path / "w.pth")
@@ -116,6 +119,7 @@ def test_resnet34_extractor_normalises_and_concatenates(tmp_path):
     th.testing.assert_close(out[:, 512:], obs["state"])
 
 
+@pytest.mark.slow
 def test_resnet34_extractor_frozen_batchnorm_stays_in_eval_mode(tmp_path):
     th.save(ResNet34().state_dict(), tmp_path / "w.pth")
     frozen = ResNet34Extractor(obs_space(32, 32), weights_path=str(tmp_path / "w.pth")).train()

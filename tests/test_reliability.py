@@ -53,6 +53,7 @@ def _fly_spy(monkeypatch) -> list[int]:
 
 
 # --- 1. tables use exactly the current evaluation's rows -------------------------------------
+@pytest.mark.slow
 def test_stray_copy_is_ignored_with_a_warning(results):
     shutil.copy(_csv(results), results / "apf_PG_v3.5.backup.csv")
     with pytest.warns(UserWarning, match=r"ignoring .*apf_PG_v3\.5\.backup\.csv"):
@@ -100,6 +101,7 @@ def test_duplicate_rows_are_refused(results):
 
 
 # --- 2. one bad cell never flips a success rate ---------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("bad", ["F", "Flase", ""])
 def test_a_mistyped_bool_is_reported_by_line_and_flown_again(results, flown, monkeypatch, bad):
     lines = _csv(results).read_text().splitlines()
@@ -145,6 +147,7 @@ def test_a_damaged_header_loses_the_rows_not_the_run(results):
 
 
 # --- 3. concurrent runs lose nothing --------------------------------------------------------
+@pytest.mark.slow
 def test_two_processes_on_one_cell_keep_every_row(tmp_path):
     script = textwrap.dedent(
         f"""
@@ -205,6 +208,7 @@ def test_a_bad_seed_is_a_value_error(tmp_path, seed):
         evaluation.run_trials(*CELL, n_trials=1, seed=seed, out_dir=tmp_path, **RUN)
 
 
+@pytest.mark.slow
 def test_a_failed_trial_drops_the_cached_env(tmp_path, monkeypatch):
     def crash(env, controller, seed):
         raise RuntimeError("boom")
@@ -334,6 +338,7 @@ def _cli(*args, cwd=None, env=None):
     )
 
 
+@pytest.mark.slow
 def test_an_unwritable_out_root_is_one_line_and_nothing_runs(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
@@ -389,6 +394,7 @@ def _train_cli(*args):
         (["--seed", "-1"], "--seed: must be an integer >= 0, got '-1'"),
     ],
 )
+@pytest.mark.slow
 def test_train_cli_refuses_bad_numbers_in_one_line(tmp_path, args, message):
     out = _train_cli("--profile", "smoke", "--out", str(tmp_path / "run"), *args)
     assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr

@@ -281,6 +281,7 @@ def _memory_growth() -> tuple[int, float]:
     return growth
 
 
+@pytest.mark.slow
 def test_reloading_worlds_keeps_memory_bounded():
     """pybullet keeps every list createVisualShape reads and every removed body's shape: the
     renderer reuses its lists and resets the client now and then, so memory does not grow.
@@ -402,6 +403,7 @@ def _reference_digests(worlds: dict[str, World]) -> dict[str, str]:
     return out
 
 
+@pytest.mark.slow
 def test_frames_are_bit_identical_to_the_committed_reference():
     data = dict(np.load(REFERENCE))
     worlds = {name: _world_from(name, data) for name in REFERENCE_POSES}
@@ -447,6 +449,7 @@ def test_obj_rounding_matches_printf():
         np.testing.assert_array_equal(render.obj_rounded(values, decimals), expected)
 
 
+@pytest.mark.slow
 def test_renderers_made_and_closed_do_not_leak_their_mesh_lists():
     """The warm start makes and closes an env (a renderer) per episode: pybullet keeps the
     lists each renderer hands it, so all renderers share one set."""

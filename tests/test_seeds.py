@@ -66,6 +66,7 @@ def stat(table, statistic, method="sac", training_seed=None):
     return rows.iloc[0]
 
 
+@pytest.mark.slow
 def test_hand_computed_statistics(results):
     policy = seeds.load_seed_results(results)
     assert sorted(set(policy.training_seed)) == [0, 1] and len(policy) == 16
@@ -84,6 +85,7 @@ def test_hand_computed_statistics(results):
     assert (row.n_runs, row.n_scenarios, row.n_trials) == (2, 2, 16)
 
 
+@pytest.mark.slow
 def test_intervals_contain_the_point_estimates(results):
     table = seeds.across_seeds(
         seeds.load_seed_results(results), seeds.load_baseline(results), n_boot=2000, reps=300
@@ -123,6 +125,7 @@ def test_degenerate_cases_one_seed_one_trial(tmp_path):
     assert stat(table, "P_improvement").value == 1.0
 
 
+@pytest.mark.slow
 def test_seeded_and_reproducible(results):
     policy, apf = seeds.load_seed_results(results), seeds.load_baseline(results)
     state = np.random.get_state()[1].copy()

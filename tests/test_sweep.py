@@ -58,6 +58,7 @@ def process_sweep(tmp_path_factory):
     return p, root
 
 
+@pytest.mark.slow
 def test_ray_sweep_matches_the_process_path(process_sweep, tmp_path):
     import ray
 
@@ -88,6 +89,7 @@ def test_ray_sweep_matches_the_process_path(process_sweep, tmp_path):
     assert policy.stat().st_mtime_ns == before
 
 
+@pytest.mark.slow  # the module's process sweep trains two seeds
 def test_a_seed_shipped_under_another_profile_is_not_trained(process_sweep):
     p, root = process_sweep
     assert all(sweep.is_trained(p, root / "models", k) for k in SEEDS)
@@ -99,6 +101,7 @@ def test_a_seed_shipped_under_another_profile_is_not_trained(process_sweep):
     assert not sweep.is_trained(P.with_changes(p, sac={"gamma": 0.9}), root / "models", 0)
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
     """A results CSV with one of the two trials (what a kill leaves): the restarted Ray sweep
     keeps that row as it is (its marked wall time) and flies only the other one."""
@@ -119,6 +122,7 @@ def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
     same_rows(tmp_path, proc / "results", 0)
 
 
+@pytest.mark.slow  # the module's process sweep trains two seeds
 def test_pipeline_outputs_and_key_of_the_seeds(process_sweep, tmp_path):
     _, proc = process_sweep
     where = {"executed": tmp_path, "models": proc / "models", "results": proc / "results"}
@@ -165,6 +169,7 @@ def test_invalid_backends_and_training_seeds(tmp_path, capsys):
         assert exit_.value.code == 2 and "valid" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_process_path_does_not_import_ray(tmp_path):
     script = f"""
 import sys
@@ -181,6 +186,7 @@ print("no ray")
     assert not list(tmp_path.rglob("*.npz"))
 
 
+@pytest.mark.slow
 def test_a_results_file_does_not_depend_on_the_order_its_trials_finish(tmp_path):
     kw = dict(image_size=(36, 64), progress=False, save_trajectories=False)
     evaluation.run_trials("apf", "PG", 3.5, n_trials=2, seed=0, out_dir=tmp_path / "a", **kw)

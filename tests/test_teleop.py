@@ -34,6 +34,7 @@ class Scripted:
         return self.action.astype(np.float32), None
 
 
+@pytest.mark.slow
 def test_scripted_session_follows_the_commands_in_the_empty_corridor(tmp_path, capsys):
     """APF-CATF flies the scripted commands: its velocity settles on each one, it drifts left
     while told to, and it stays near the integrated reference; the video has every frame."""
@@ -55,6 +56,7 @@ def test_scripted_session_follows_the_commands_in_the_empty_corridor(tmp_path, c
         assert sum(1 for _ in reader) == 60 + 1 + HOLD == s.frames
 
 
+@pytest.mark.slow
 def test_collision_ends_the_session_cleanly(tmp_path, capsys):
     out = tmp_path / "crash.mp4"
     s = teleop.run_session(
@@ -69,6 +71,7 @@ def test_collision_ends_the_session_cleanly(tmp_path, capsys):
     "exc, match",
     [(RuntimeError("boom"), "RuntimeError: boom"), (np.array([np.nan, 0, 0]), "finite")],
 )
+@pytest.mark.slow
 def test_policy_crash_ends_the_session_cleanly(tmp_path, capsys, exc, match):
     s = teleop.run_session(
         "sac", "empty", 2.0, 0, [], image_size=SMALL, controller=Scripted(crash_at=3, exc=exc)

@@ -148,6 +148,7 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
 def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     p = fake(
@@ -173,6 +174,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
 # --- End to end --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_smoke_profile_end_to_end_and_export(tmp_path):
     p = fake("smoke", total_steps=250)
     path = T.train(p, tmp_path / "run", progress_bar=False)
@@ -202,6 +204,7 @@ def test_smoke_profile_end_to_end_and_export(tmp_path):
         np.testing.assert_allclose(a, b, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_resume_continues_with_the_same_step_count_and_buffer(tmp_path):
     p = fake("smoke", total_steps=200)
     run = tmp_path / "run"
@@ -243,6 +246,7 @@ def test_compact_pixel_sac_on_fake_env(tmp_path):
     assert model.num_timesteps == 120 and model.policy.encoder_driver == "critic"
 
 
+@pytest.mark.slow
 def test_paper_profile_runs_a_few_steps_at_tiny_size(tmp_path):
     p = P.with_changes(
         "paper",

@@ -17,6 +17,7 @@ def read_frames(path) -> np.ndarray:
         return np.stack([frame for frame in reader])
 
 
+@pytest.mark.slow
 def test_smoke_trial_video_has_a_frame_per_step(tmp_path):
     """APF-CATF on PG for 8 steps: reset + 8 steps + the held end, at 768x432 (GIF half size)."""
     out, gif = tmp_path / "pg.mp4", tmp_path / "pg.gif"
@@ -39,6 +40,7 @@ def test_smoke_trial_video_has_a_frame_per_step(tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary files left
 
 
+@pytest.mark.slow
 def test_camera_panel_is_full_size_whatever_the_policy_sees(tmp_path):
     """The shipped policy sees 36x64; the video's camera panel is the 144x256 camera itself."""
     frames = []

@@ -145,6 +145,7 @@ def test_material_sets():
     assert "grass_pitch" in materials.OUTDOOR_MATERIALS
 
 
+@pytest.mark.slow
 def test_textures_are_pngs_of_the_right_shape(tmp_path, monkeypatch):
     monkeypatch.setenv("MAVCA_CACHE", str(tmp_path))
     for name in materials.ALL_MATERIALS:
@@ -177,6 +178,7 @@ def test_unknown_material_raises():
 # --- Corridors -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", CORRIDORS + tuple(f"train{s}" for s in TRAIN_SEEDS))
 def test_corridor_rules(name):
     w = train_world(int(name[5:])) if name.startswith("train") else make_world(name)
@@ -317,6 +319,7 @@ def test_fixed_scenarios_are_deterministic():
         assert all(type(v) is float for v in p.position + p.size + p.rpy)
 
 
+@pytest.mark.slow
 def test_train_worlds_follow_the_generator():
     assert train_world(7) == train_world(7)
     assert train_world(7) != train_world(8)
