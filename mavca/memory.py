@@ -17,21 +17,17 @@ def replay_buffer_bytes(
     observation_space: spaces.Space,
     action_space: spaces.Box,
     buffer_size: int,
-    optimize_memory_usage: bool = False,
 ) -> int:
-    """Bytes SB3's (Dict)ReplayBuffer allocates: observations and next observations (once when
-    optimize_memory_usage, which SB3 supports for Box observations only), float32 actions,
-    rewards, dones and timeouts."""
+    """Bytes SB3's (Dict)ReplayBuffer allocates: observations and next observations, float32
+    actions, rewards, dones and timeouts."""
     if isinstance(observation_space, spaces.Dict):
         obs = sum(
             int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in observation_space.values()
         )
-        copies = 2
     else:
         obs = int(np.prod(observation_space.shape)) * np.dtype(observation_space.dtype).itemsize
-        copies = 1 if optimize_memory_usage else 2
     other = (int(np.prod(action_space.shape)) + 3) * 4
-    return buffer_size * (copies * obs + other)
+    return buffer_size * (2 * obs + other)
 
 
 def available_memory_bytes() -> int:

@@ -173,8 +173,6 @@ class SacArgs(_Section):
     """entropy coefficient ("auto": learned)"""
     target_entropy: str | float
     """target entropy of the learned coefficient ("auto": -dim(action))"""
-    optimize_memory_usage: bool
-    """SB3's single observation array (Box observations only)"""
 
     def check(self) -> None:
         for key in ("buffer_size", "batch_size", "train_freq", "gradient_steps"):
@@ -453,6 +451,7 @@ REMOVED_KEYS: dict[str, Any] = {
     "warm_start.offline_fraction": None,
     "warm_start.expert_rollouts": "switch",
     "warm_start.expert_reach": None,
+    "sac.optimize_memory_usage": False,
 }
 
 

@@ -29,7 +29,6 @@ from mavca.profiles import Profile
 def sac_kwargs(profile: Profile) -> dict:
     """SAC constructor arguments from the profile's `sac` section."""
     s = profile.sac
-    buffer_kwargs = {"handle_timeout_termination": False} if s.optimize_memory_usage else {}
     return {
         "learning_rate": s.learning_rate,
         "buffer_size": s.buffer_size,
@@ -41,8 +40,6 @@ def sac_kwargs(profile: Profile) -> dict:
         "tau": s.tau,
         "ent_coef": s.ent_coef,
         "target_entropy": s.target_entropy,
-        "optimize_memory_usage": s.optimize_memory_usage,
-        **({"replay_buffer_kwargs": buffer_kwargs} if buffer_kwargs else {}),
     }
 
 

@@ -60,8 +60,8 @@ def is_trained(profile: Profile, models_root: str | Path, seed: int) -> bool:
     """True when seed K's shipped model is a finished run of this profile's length and of the
     same hyperparameters (a model shipped before the profile changed is trained again)."""
     from mavca import models
-    from mavca.profiles import with_changes
     from mavca.checkpoints import profile_differences
+    from mavca.profiles import with_changes
 
     shipped = model_dir(models_root, seed)
     info = models.info(shipped)

@@ -178,9 +178,7 @@ def train(
             dim = profile.pretrain.embed_dim + image_space["state"].shape[0]
             space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         s = profile.sac
-        needed = replay_buffer_bytes(
-            space, venv.action_space, s.buffer_size, s.optimize_memory_usage
-        )
+        needed = replay_buffer_bytes(space, venv.action_space, s.buffer_size)
         check_replay_buffer_fits(needed, profile.memory_fraction)
 
     encoder = None

@@ -116,9 +116,7 @@ def test_replay_buffer_bytes_closed_form():
     per_obs = 36 * 64 * 3 + 12 * 4
     assert memory.replay_buffer_bytes(obs, act, 1000) == 1000 * (2 * per_obs + 6 * 4)
     flat = spaces.Box(-np.inf, np.inf, (76,), np.float32)
-    assert memory.replay_buffer_bytes(flat, act, 10, optimize_memory_usage=True) == 10 * (
-        76 * 4 + 24
-    )
+    assert memory.replay_buffer_bytes(flat, act, 10) == 10 * (2 * 76 * 4 + 24)
 
 
 def test_memory_guard_raises_and_paper_buffer_fits_128_gb():

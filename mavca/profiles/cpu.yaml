@@ -38,7 +38,6 @@ sac:
   tau: 0.005
   ent_coef: auto
   target_entropy: auto
-  optimize_memory_usage: false
 
 eval:
   freq: 5000                    # SAC's held-out SR oscillates: evaluate often, keep the best

@@ -39,7 +39,6 @@ sac:
   tau: 0.005
   ent_coef: auto
   target_entropy: auto
-  optimize_memory_usage: false  # not supported by SB3 for Dict observations
 
 eval:
   freq: 50000

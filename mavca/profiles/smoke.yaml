@@ -35,7 +35,6 @@ sac:
   tau: 0.005
   ent_coef: auto
   target_entropy: auto
-  optimize_memory_usage: false
 
 eval:
   freq: 300
