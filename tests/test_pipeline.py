@@ -63,6 +63,9 @@ def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
     assert (where["tables"] / "table1.md").read_text().count("|") > 10
     assert (where["figures"] / "fig3_scenarios.png").stat().st_size > 10_000
     assert (where["figures"] / "sr_bars.png").exists()
-    assert (where["models"] / "policy.zip").exists()
+    from mavca import evaluation, models
+
+    # the policy stage 01 trained is a deployable pixel policy at the smoke profile's size
+    assert evaluation.policy_image_size(models.load(where["models"])) == (36, 64)
     assert pipeline.run("smoke", out_root=tmp_path) == []  # nothing changed: all skipped
     assert pipeline.run("smoke", only="03", out_root=tmp_path) == []
