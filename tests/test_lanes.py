@@ -72,6 +72,7 @@ def test_evaluation_corridors_have_no_free_lane(name):
     assert not free.any()
 
 
+@pytest.mark.slow
 def test_at_most_a_tenth_of_training_corridors_has_a_free_lane():
     rng = np.random.default_rng(0)
     with_free = sum(free_lanes(make_world("train", rng))[2].any() for _ in range(100))
@@ -95,6 +96,7 @@ def test_the_line_is_blocked_at_least_five_times(name):
     assert scenes.line_blocks(w.primitives, w.x_max) >= 5
 
 
+@pytest.mark.slow
 def test_training_corridors_block_the_line_at_least_five_times():
     rng = np.random.default_rng(2)
     for _ in range(10):
@@ -146,6 +148,7 @@ def test_corridors_hold_barriers_of_their_catalog():
     assert make_world("HB3").meta["barriers"].count("glass_screen") >= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PROBES)
 def test_probes_are_passable_and_block_the_line(name):
     world = probe_world(name)

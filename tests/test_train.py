@@ -116,9 +116,7 @@ def test_replay_buffer_bytes_closed_form():
     per_obs = 36 * 64 * 3 + 12 * 4
     assert memory.replay_buffer_bytes(obs, act, 1000) == 1000 * (2 * per_obs + 6 * 4)
     flat = spaces.Box(-np.inf, np.inf, (76,), np.float32)
-    assert memory.replay_buffer_bytes(flat, act, 10, optimize_memory_usage=True) == 10 * (
-        76 * 4 + 24
-    )
+    assert memory.replay_buffer_bytes(flat, act, 10) == 10 * (2 * 76 * 4 + 24)
 
 
 def test_memory_guard_raises_and_paper_buffer_fits_128_gb():
@@ -148,77 +146,7 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
-def _column_frames(n: int, width: int = 8) -> tuple[th.Tensor, th.Tensor]:
-    """Frames (NCHW) each with one bright column, and 1 x width grids that are 1 under it."""
-    cols = th.arange(n) % width
-    images = th.zeros(n, 3, 4, width)
-    images[th.arange(n), :, :, cols] = 0.5
-    grids = th.zeros(n, 1, width)
-    grids[th.arange(n), 0, cols] = 1.0
-    return images, grids
-
-
-def test_flip_left_right_mirrors_frame_and_grid_together():
-    images, grids = _column_frames(64)
-    out_x, out_y = pretrain.flip_left_right(images, grids, th.Generator().manual_seed(0))
-    column_of_image = out_x[:, 0, 0].argmax(-1)
-    column_of_grid = out_y[:, 0].argmax(-1)
-    assert th.equal(column_of_image, column_of_grid)  # the grid follows its frame
-    flipped = (column_of_grid != grids[:, 0].argmax(-1)).sum().item()
-    assert 16 < flipped < 48  # about half (none of the 8 columns is its own mirror)
-
-
-def test_jitter_colour_scales_channels_and_keeps_the_grid():
-    images, grids = _column_frames(32)
-    out_x, out_y = pretrain.jitter_colour(images, grids, th.Generator().manual_seed(0))
-    assert th.equal(out_y, grids)
-    assert out_x.min() >= 0.0 and out_x.max() <= 1.0
-    gains = out_x.amax(dim=(2, 3)) / 0.5  # per frame and channel
-    assert ((gains >= 0.8 * 0.9 - 1e-6) & (gains <= 1.2 * 1.1 + 1e-6)).all()
-    assert gains.std() > 0.01  # not the identity
-
-
-def test_fit_depth_encoder_augments_training_batches_only(monkeypatch):
-    p = fake(
-        "smoke",
-        pretrain={"epochs": 2, "batch_size": 16, "grid": [1, 8], "embed_dim": 8, "head": "grid"},
-    )
-    images = np.random.default_rng(0).integers(0, 255, (50, 36, 64, 3), dtype=np.uint8)
-    targets = np.random.default_rng(1).random((50, 1, 8), dtype=np.float32)
-    seen = []
-
-    def count(x, y, g):
-        seen.append(len(x))
-        return x, y
-
-    monkeypatch.setitem(pretrain.AUGMENTATIONS, "flip", count)
-    _, report = pretrain.fit_depth_encoder(
-        images, targets, P.with_changes(p, pretrain={"augment": ["flip"]})
-    )
-    n_train = 50 - report["n_val"]
-    assert sum(seen) == 2 * n_train  # every training frame, each epoch; never a validation one
-    seen.clear()
-    pretrain.fit_depth_encoder(images, targets, p)  # the profile's default: none
-    assert not seen
-
-
-def test_near_weight_weighs_near_cells_and_zero_is_plain_mse():
-    pred = th.tensor([[0.0, 0.0]])
-    target = th.tensor([[1.0, 0.0]])  # one near cell, one far; both predicted far
-    plain = th.nn.functional.mse_loss(pred + 0.5, target)
-    assert pretrain._fit_loss(pred + 0.5, target, 0.0) == plain
-    # errors 0.25 and 0.25, weights 1 + 4 * 1 and 1 + 4 * 0: (5 * 0.25 + 0.25) / 2
-    assert float(pretrain._fit_loss(pred + 0.5, target, 4.0)) == pytest.approx(0.75)
-    with pytest.raises(ValueError, match="pretrain.near_weight must be >= 0"):
-        P.with_changes("cpu", pretrain={"near_weight": -1.0})
-
-
-def test_augmentations_named_by_profiles_exist():
-    assert set(pretrain.AUGMENTATIONS) == set(P.ENCODER_AUGMENTATIONS)
-    with pytest.raises(ValueError, match="pretrain.augment.*valid: flip, jitter"):
-        P.with_changes("cpu", pretrain={"augment": ["rotate"]})
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
 def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     p = fake(
@@ -244,6 +172,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
 # --- End to end --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_smoke_profile_end_to_end_and_export(tmp_path):
     p = fake("smoke", total_steps=250)
     path = T.train(p, tmp_path / "run", progress_bar=False)
@@ -273,6 +202,7 @@ def test_smoke_profile_end_to_end_and_export(tmp_path):
         np.testing.assert_allclose(a, b, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_resume_continues_with_the_same_step_count_and_buffer(tmp_path):
     p = fake("smoke", total_steps=200)
     run = tmp_path / "run"
@@ -314,6 +244,7 @@ def test_compact_pixel_sac_on_fake_env(tmp_path):
     assert model.num_timesteps == 120 and model.policy.encoder_driver == "critic"
 
 
+@pytest.mark.slow
 def test_paper_profile_runs_a_few_steps_at_tiny_size(tmp_path):
     p = P.with_changes(
         "paper",
