@@ -74,6 +74,8 @@ OUTPUTS = {
             "side_by_side.csv",
             "hard_suite.csv",
             "hard_suite.md",
+            "calibration.csv",
+            "apf_failures.csv",
         )
     },
     "04_figures": {"figures": ("sr_bars.png", "mean_sr.png", "sdod_bars.png", "ace_bars.png")},
