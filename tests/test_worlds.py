@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import matplotlib
@@ -12,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from mavca import paper  # noqa: E402
+from mavca import metrics, paper  # noqa: E402
 from mavca.plotting import draw_world_side, draw_world_topdown, outline  # noqa: E402
 from mavca.worlds import barriers, catalog, materials, scenarios, scenes  # noqa: E402
 from mavca.worlds.primitives import Primitive, World  # noqa: E402
@@ -321,6 +322,44 @@ def test_fixed_scenarios_are_deterministic():
     assert len({make_world(n).primitives for n in CORRIDORS}) == len(CORRIDORS)
     for p in make_world("FP").primitives + make_world("TU1").primitives:  # no numpy scalars
         assert all(type(v) is float for v in p.position + p.size + p.rpy)
+
+
+# Each fixed scenario, identified by a hash of its primitives (geometry, material, label): a
+# change to a generator that moves any of them changes Table I's worlds and must show here.
+# HB1-HB4 are the layouts TL1, TL2, TU1 and TU2 had before the calibration of 2026-12-20.
+SCENARIO_HASHES = {
+    "TL1": "98933bc120f09bfb",
+    "TL2": "4cf91b1884f8e641",
+    "TL3": "f174fe12293f4703",
+    "TL4": "9158688e4ac68dee",
+    "TU1": "783a63c7672c90b3",
+    "TU2": "b2bd28c6b1813227",
+    "TU3": "f6c6ef88e1250ab9",
+    "TU4": "7b6018ee32fcbb0a",
+    "FP": "a2e21528917fa941",
+    "PG": "f1dc4c00fff8ad8c",
+    "HB1": "04d9e40d0464ade3",
+    "HB2": "82adebda1423dab8",
+    "HB3": "93b498b81b7ccf31",
+    "HB4": "a959f8015fc259ad",
+    "empty": "a807d5eaf0f9b4fc",
+}
+
+
+def primitives_hash(world: World) -> str:
+    parts = [(p.kind, p.position, p.size, p.rpy, p.material, p.label) for p in world.primitives]
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIO_HASHES))
+def test_each_fixed_scenario_is_the_world_its_hash_names(name):
+    assert primitives_hash(make_world(name)) == SCENARIO_HASHES[name]
+
+
+def test_the_hard_suite_keeps_the_barrier_corridors_geometry():
+    old_world_hashes = {"HB1": "180cbab11a4dc9ce", "HB2": "c92fb37ca4dc04f7"}  # former TL1, TL2
+    for name, digest in old_world_hashes.items():
+        assert metrics.world_hash(make_world(name)) == digest
 
 
 @pytest.mark.slow
