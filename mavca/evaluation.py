@@ -91,10 +91,10 @@ class TrialSpec:
 
 # --- Validation ----------------------------------------------------------------------------
 def evaluation_scenarios() -> tuple[str, ...]:
-    """Scenarios a trial can run in: the fixed layouts of Table I plus "empty"."""
-    from mavca.worlds import SCENARIOS
+    """Scenarios a trial can run in: the fixed layouts of Table I, the hard suite and "empty"."""
+    from mavca.worlds.scenarios import HARD_SUITE, SCENARIOS
 
-    return (*SCENARIOS, "empty")
+    return (*SCENARIOS, *HARD_SUITE, "empty")
 
 
 def check_method(method: str) -> str:
@@ -869,3 +869,9 @@ def keep_ray():
 def summarize_results(out_dir: str | Path | None = None) -> pd.DataFrame:
     """`metrics.summarize` over every trial on disk."""
     return metrics.summarize(load_results(out_dir))
+
+
+if __name__ == "__main__":
+    from mavca.evaluate_cli import run
+
+    sys.exit(run())

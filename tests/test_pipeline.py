@@ -18,6 +18,7 @@ def test_stage_names():
         pipeline.check_stage("05")
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_arguments():
     for args in (["--profile", "nope"], ["--only", "plots"]):
         out = subprocess.run(
@@ -51,6 +52,7 @@ def test_a_parameter_the_notebook_does_not_declare_is_an_error(monkeypatch):
         pipeline.stage_parameters("cpu", "02_evaluate")
 
 
+@pytest.mark.slow
 def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
     ran = pipeline.run("smoke", out_root=tmp_path)
     assert ran == list(pipeline.STAGES)
@@ -61,6 +63,9 @@ def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
     assert (where["tables"] / "table1.md").read_text().count("|") > 10
     assert (where["figures"] / "fig3_scenarios.png").stat().st_size > 10_000
     assert (where["figures"] / "sr_bars.png").exists()
-    assert (where["models"] / "policy.zip").exists()
+    from mavca import evaluation, models
+
+    # the policy stage 01 trained is a deployable pixel policy at the smoke profile's size
+    assert evaluation.policy_image_size(models.load(where["models"])) == (36, 64)
     assert pipeline.run("smoke", out_root=tmp_path) == []  # nothing changed: all skipped
     assert pipeline.run("smoke", only="03", out_root=tmp_path) == []

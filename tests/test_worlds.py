@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import matplotlib
@@ -12,13 +13,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from mavca import paper  # noqa: E402
+from mavca import metrics, paper  # noqa: E402
 from mavca.plotting import draw_world_side, draw_world_topdown, outline  # noqa: E402
 from mavca.worlds import barriers, catalog, materials, scenarios, scenes  # noqa: E402
 from mavca.worlds.primitives import Primitive, World  # noqa: E402
 from mavca.worlds.scenarios import ALL_SCENARIOS, SCENARIOS, check_world_scenario, make_world  # noqa: E402
 
 CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
+HARD_SUITE = ("HB1", "HB2", "HB3", "HB4")
 TRAIN_SEEDS = (0, 1, 2)
 
 
@@ -145,6 +147,7 @@ def test_material_sets():
     assert "grass_pitch" in materials.OUTDOOR_MATERIALS
 
 
+@pytest.mark.slow
 def test_textures_are_pngs_of_the_right_shape(tmp_path, monkeypatch):
     monkeypatch.setenv("MAVCA_CACHE", str(tmp_path))
     for name in materials.ALL_MATERIALS:
@@ -177,15 +180,18 @@ def test_unknown_material_raises():
 # --- Corridors -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", CORRIDORS + tuple(f"train{s}" for s in TRAIN_SEEDS))
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE + tuple(f"train{s}" for s in TRAIN_SEEDS))
 def test_corridor_rules(name):
     w = train_world(int(name[5:])) if name.startswith("train") else make_world(name)
     assert w.bounds == ((-10.0, -8.0, -2.0), (190.0, 8.0, 8.0))
     assert w.x_max == paper.X_MAX_CORRIDOR and not w.outdoor
+    style = scenes.STYLES[w.meta["style"]]
+    assert style is (scenes.BARRIERS if name.startswith("HB") else scenes.FURNISHED)
     objs = objects_of(w)
-    assert paper.N_OBJECTS[0] <= len(objs) <= paper.N_OBJECTS[1]
+    assert style.n_objects[0] <= len(objs) <= style.n_objects[1]
     hits = sum(near_line(prims, w.x_max, paper.LINE_MARGIN) for _, prims in objs)
-    assert hits >= len(objs) / 3
+    assert hits >= math.ceil(len(objs) * style.line_fraction) - 1e-9
     assert hits == w.meta["n_on_line"]
     for _, prims in objs:
         lo = np.min([p.aabb()[0] for p in prims], axis=0)
@@ -294,11 +300,12 @@ def test_playground():
 
 def test_scenario_names():
     assert SCENARIOS == ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4", "FP", "PG")
-    assert ALL_SCENARIOS == ("train", "empty") + SCENARIOS
-    assert set(scenarios.SCENARIO_SEEDS) == set(SCENARIOS)
+    assert scenarios.HARD_SUITE == HARD_SUITE
+    assert ALL_SCENARIOS == ("train", "empty") + SCENARIOS + HARD_SUITE
+    assert set(scenarios.SCENARIO_SEEDS) == set(SCENARIOS + HARD_SUITE)
     assert check_world_scenario("TL1") == "TL1"
-    for bad in ("tl1", "TL5", ""):
-        with pytest.raises(ValueError, match="TU4"):
+    for bad in ("tl1", "TL5", "HB5", ""):
+        with pytest.raises(ValueError, match="TU4.*HB4"):
             check_world_scenario(bad)
         with pytest.raises(ValueError):
             make_world(bad)
@@ -317,6 +324,45 @@ def test_fixed_scenarios_are_deterministic():
         assert all(type(v) is float for v in p.position + p.size + p.rpy)
 
 
+# Each fixed scenario, identified by a hash of its primitives (geometry, material, label): a
+# change to a generator that moves any of them changes Table I's worlds and must show here.
+# HB1-HB4 are the layouts TL1, TL2, TU1 and TU2 had before the calibration of 2026-12-20.
+SCENARIO_HASHES = {
+    "TL1": "98933bc120f09bfb",
+    "TL2": "4cf91b1884f8e641",
+    "TL3": "f174fe12293f4703",
+    "TL4": "9158688e4ac68dee",
+    "TU1": "783a63c7672c90b3",
+    "TU2": "b2bd28c6b1813227",
+    "TU3": "f6c6ef88e1250ab9",
+    "TU4": "7b6018ee32fcbb0a",
+    "FP": "a2e21528917fa941",
+    "PG": "f1dc4c00fff8ad8c",
+    "HB1": "04d9e40d0464ade3",
+    "HB2": "82adebda1423dab8",
+    "HB3": "93b498b81b7ccf31",
+    "HB4": "a959f8015fc259ad",
+    "empty": "a807d5eaf0f9b4fc",
+}
+
+
+def primitives_hash(world: World) -> str:
+    parts = [(p.kind, p.position, p.size, p.rpy, p.material, p.label) for p in world.primitives]
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIO_HASHES))
+def test_each_fixed_scenario_is_the_world_its_hash_names(name):
+    assert primitives_hash(make_world(name)) == SCENARIO_HASHES[name]
+
+
+def test_the_hard_suite_keeps_the_barrier_corridors_geometry():
+    old_world_hashes = {"HB1": "180cbab11a4dc9ce", "HB2": "c92fb37ca4dc04f7"}  # former TL1, TL2
+    for name, digest in old_world_hashes.items():
+        assert metrics.world_hash(make_world(name)) == digest
+
+
+@pytest.mark.slow
 def test_train_worlds_follow_the_generator():
     assert train_world(7) == train_world(7)
     assert train_world(7) != train_world(8)

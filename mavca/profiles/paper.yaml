@@ -26,7 +26,7 @@ policy:
     weights_path: cache/resnet34-b627a593.pth   # torchvision's ImageNet file, if present
     freeze_bn: null             # null: keep ImageNet BN statistics when the weights are loaded
   net_arch: [256, 128, 64]      # Fig. 2 / Sec. III-D
-  encoder_driver: critic        # the shared CNN is trained by the critic's TD loss (README)
+  encoder_driver: critic        # the shared CNN is trained by the critic's TD loss (docs/experiments.md)
 
 sac:
   learning_rate: 3.0e-4         # SB3 default; Adam (Sec. IV-A.3)
@@ -39,7 +39,6 @@ sac:
   tau: 0.005
   ent_coef: auto
   target_entropy: auto
-  optimize_memory_usage: false  # not supported by SB3 for Dict observations
 
 eval:
   freq: 50000
@@ -53,7 +52,8 @@ pretrain: null
 pipeline:
   environments: {image_size: [144, 256], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG]}
   train: {retrain: true, seed: 0, training_seeds: [0, 1, 2]}
-  evaluate: {methods: [apf, sac], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG],
+  evaluate: {methods: [apf, sac], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG,
+                                             HB1, HB2, HB3, HB4],
              speeds: [2.0, 3.0, 3.5], n_trials: 10, workers: 2, apf_image_size: [144, 256],
              training_seeds: [0, 1, 2], backend: process}
   tables: {n_boot: 10000}

@@ -333,6 +333,19 @@ def _box_pyramid(s: float, room_h: float) -> list[Part]:
     return scaled(parts, s)
 
 
+def _box_barricade(s: float, room_h: float) -> list[Part]:
+    """Cubes stacked in a stepped wall, five, four and three wide: 7.5 m wide and 4.2 m high at
+    scale 1, the kind of wide obstacle in front of which a potential field meets a local minimum
+    and that cannot be hopped over in a few steps."""
+    parts = []
+    for level, (n, z0) in enumerate(((5, 0.0), (4, 1.5), (3, 2.9))):
+        half = 0.75 - 0.05 * level
+        for k in range(n):
+            y = (k - (n - 1) / 2) * 1.5
+            parts.append(block(-half, half, y - half, y + half, z0, z0 + 2 * half))
+    return scaled(parts, s)
+
+
 def _football_goal(s: float, room_h: float) -> list[Part]:
     """A 7.32 x 2.44 m goal, mouth facing +x: posts, crossbar, back frame (white)."""
     white, hw, h, d = "painted_white", 3.66, 2.44, 2.0
@@ -485,6 +498,7 @@ _BUILDERS: dict[str, Builder] = {
     "concrete_box": _concrete_box,
     "box_stack": _box_stack,
     "box_pyramid": _box_pyramid,
+    "box_barricade": _box_barricade,
     "football_goal": _football_goal,
     "slide": _slide,
     "swing": _swing,
@@ -519,7 +533,7 @@ HELDOUT_TYPES = (
     "statue",
     "pipe_riser",
 )
-FP_TYPES = ("concrete_box", "box_stack", "box_pyramid")  # obstacles scattered on the pitch
+FP_TYPES = ("concrete_box", "box_stack", "box_pyramid", "box_barricade")  # on the pitch
 PG_TYPES = (
     "slide",
     "swing",
