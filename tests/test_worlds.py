@@ -328,26 +328,31 @@ def test_fixed_scenarios_are_deterministic():
 # change to a generator that moves any of them changes Table I's worlds and must show here.
 # HB1-HB4 are the layouts TL1, TL2, TU1 and TU2 had before the calibration of 2026-12-20.
 SCENARIO_HASHES = {
-    "TL1": "98933bc120f09bfb",
-    "TL2": "4cf91b1884f8e641",
-    "TL3": "f174fe12293f4703",
-    "TL4": "9158688e4ac68dee",
-    "TU1": "783a63c7672c90b3",
-    "TU2": "b2bd28c6b1813227",
-    "TU3": "f6c6ef88e1250ab9",
-    "TU4": "7b6018ee32fcbb0a",
-    "FP": "a2e21528917fa941",
-    "PG": "f1dc4c00fff8ad8c",
-    "HB1": "04d9e40d0464ade3",
-    "HB2": "82adebda1423dab8",
-    "HB3": "93b498b81b7ccf31",
-    "HB4": "a959f8015fc259ad",
-    "empty": "a807d5eaf0f9b4fc",
+    "TL1": "4a3260c04fe8aab7",
+    "TL2": "f817b8567155fa7c",
+    "TL3": "fc530a161acd4818",
+    "TL4": "9732863f04d45f22",
+    "TU1": "32e43a728eaa0e13",
+    "TU2": "694172ae40d9df77",
+    "TU3": "475757e69feb955c",
+    "TU4": "022027ea7b698850",
+    "FP": "f5e57a4469c4d8cb",
+    "PG": "bd3143aafe2f69a5",
+    "HB1": "66960fb9a4b1364b",
+    "HB2": "a2550767b2967d1f",
+    "HB3": "d7d12ea511a61668",
+    "HB4": "10fbd2b0bba89b57",
+    "empty": "e07b22080c6a526d",
 }
 
 
 def primitives_hash(world: World) -> str:
-    parts = [(p.kind, p.position, p.size, p.rpy, p.material, p.label) for p in world.primitives]
+    """Rounded to 1e-9 m (rad): numpy's vectorised trigonometry may differ in the last bit
+    between CPUs (SIMD or not), which must not read as another world."""
+    parts = [
+        (p.kind, *(round(v, 9) + 0.0 for v in p.position + p.size + p.rpy), p.material, p.label)
+        for p in world.primitives
+    ]
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
