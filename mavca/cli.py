@@ -4,7 +4,9 @@ there is one) on stderr and exit status 1; the traceback only with `--debug`.
     if __name__ == "__main__":
         sys.exit(cli.run(main, sys.argv[1:], "mavca.pipeline"))
 
-argparse's own errors keep their usage line and exit status 2; Ctrl-C exits 130.
+argparse's own errors keep their usage line and exit status 2. Ctrl-C and SIGTERM stop the
+run the same way (mavca.stopping): one line, "stopped; run it again to resume", exit status
+130 (Ctrl-C) or 143 (SIGTERM).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+
+from mavca import stopping
 
 DEBUG_FLAG = "--debug"
 
@@ -43,15 +47,17 @@ def describe(err: BaseException) -> str:
 
 
 def run(main: Callable[[list[str]], object], argv: list[str], prog: str) -> int:
-    """Call `main(argv)` and turn an exception into one line on stderr and exit status 1."""
+    """Call `main(argv)` and turn an exception into one line on stderr and exit status 1
+    (a stop by Ctrl-C or SIGTERM: 130 or 143)."""
     debug = DEBUG_FLAG in argv
     try:
-        main(argv)
-    except KeyboardInterrupt:
+        with stopping.stop_on_sigterm():
+            main(argv)
+    except KeyboardInterrupt as err:
         if debug:
             raise
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{prog}: {stopping.STOP_MESSAGE}", file=sys.stderr)
+        return 143 if isinstance(err, stopping.Stopped) else 130
     except Exception as err:
         if debug:
             raise

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mavca import metrics, paper
+from mavca import metrics, paper, stopping
 from mavca.atomic import atomic_open, atomic_path, savez_atomic, write_atomic
 
 METHODS = ("apf", "sac")
@@ -509,11 +509,13 @@ def _one_torch_thread():
         torch.set_num_threads(before)
 
 
-def _worker_init() -> None:
+def _worker_init(driver: int | None = None) -> None:
     """One thread per worker: the workers are the parallelism. torch reads the variables on
     import; a worker whose torch is already imported (the forkserver preloads `__main__`, and
     `python -m mavca.sweep`'s main imports torch) is set directly: with two threads per worker
-    on two cores a trial ran 5-10 times slower."""
+    on two cores a trial ran 5-10 times slower. The worker ends with `driver`, the process
+    that runs the pool, however it ends (`stopping.die_with_parent`)."""
+    stopping.die_with_parent(driver)
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
     torch = sys.modules.get("torch")
@@ -762,7 +764,8 @@ def _execute(
         done[spec.group] = table
         bar.update(1)
 
-    try:
+    # SIGTERM stops a run like Ctrl-C: rows recorded stay, the rest is flown next time
+    with stopping.stop_on_sigterm(), contextlib.closing(bar):
         if backend == "ray":
             if specs:
                 _execute_ray(specs, record, workers, ray_address)
@@ -772,16 +775,28 @@ def _execute(
                 for spec in specs:
                     record(spec, run_spec(spec))
             return
-        methods = mp.get_all_start_methods()
-        context = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init) as pool:
-            pending = {pool.submit(run_spec, spec): spec for spec in specs}
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    record(pending.pop(future), future.result())
-    finally:
-        bar.close()
+        _execute_pool(specs, record, workers)
+
+
+def _execute_pool(specs: list[TrialSpec], record, workers: int) -> None:
+    """Fly `specs` on `workers` processes. On an error, Ctrl-C or SIGTERM what has not started
+    is cancelled and the workers are killed at once (a running trial is flown next time); a
+    worker whose driver was killed outright ends by itself (`_worker_init`)."""
+    methods = mp.get_all_start_methods()
+    context = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+    pool = ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+    )
+    try:
+        pending = {pool.submit(run_spec, spec): spec for spec in specs}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                record(pending.pop(future), future.result())
+    except BaseException:
+        stopping.end_pool(pool)
+        raise
+    pool.shutdown()
 
 
 def _execute_ray(specs: list[TrialSpec], record, workers: int, address: str | None) -> None:

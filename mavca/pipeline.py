@@ -13,6 +13,12 @@ notebooks/executed/<profile>/; a failed one is kept beside it as <stage>.failed.
 go to data/*/<profile>/ and figures/<profile>/. Before any stage runs, `preflight` checks that
 the outputs can be written and that the policy the evaluation needs is there.
 
+One run at a time per out-root: the pipeline holds `.mavca.lock` there while it runs, and
+`.mavca.lock.json` says who holds it (PID, profile, stage). A second run waits for it, saying
+once whom it waits for, or with `--no-wait` stops at once with that line. The lock is the
+kernel's (flock), so a run that died, even by SIGKILL, holds nothing. SIGTERM stops a run like
+Ctrl-C; the stage's kernel and everything it started (worker pools) are killed with it.
+
 `--backend ray` runs the training seeds (01) and the evaluation trials (02) as Ray tasks
 (mavca.sweep), on a local instance or the cluster at `--address`. The results are the same
 rows as with the default "process", so the backend is not part of a stage's key.
@@ -33,7 +39,7 @@ from pathlib import Path
 
 import nbformat
 
-from mavca import cli
+from mavca import cli, stopping
 from mavca.atomic import atomic_path, write_atomic
 from mavca.profiles import PROFILE_NAMES, check_profile_name, load_profile
 
@@ -78,8 +84,58 @@ OUTPUTS = {
 }
 
 
+LOCK = ".mavca.lock"  # in the out-root: one pipeline at a time writes there
+HOLDER = ".mavca.lock.json"  # beside it: who holds it
+
+
 class StageError(cli.CLIError):
     """A stage's notebook raised; the message names the error and the kept notebook."""
+
+
+class OutRootBusy(cli.CLIError):
+    """Another pipeline holds the out-root and the caller would not wait (--no-wait)."""
+
+
+def _write_holder(base: Path, profile: str, stage: str | None) -> None:
+    holder = {"pid": os.getpid(), "profile": profile, "stage": stage, "since": time.time()}
+    write_atomic(base / HOLDER, json.dumps(holder) + "\n")
+
+
+def describe_holder(base: str | Path) -> str:
+    """Who holds an out-root's lock, as its holder file says: "PID 12 (profile smoke, stage
+    01_train)"."""
+    try:
+        holder = json.loads((Path(base) / HOLDER).read_text())
+        return (
+            f"PID {int(holder['pid'])} (profile {holder['profile']}, "
+            f"stage {holder.get('stage') or 'none yet'})"
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another pipeline (its holder file is unreadable)"
+
+
+@contextlib.contextmanager
+def hold_out_root(base: Path, profile: str, wait: bool = True):
+    """Hold the out-root's lock for the block; yields `mark(stage)`, which records the stage
+    being run in the holder file. Busy: wait (saying once for whom), or raise OutRootBusy."""
+    from filelock import FileLock, Timeout
+
+    base.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(base / LOCK)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        line = f"out-root {base} is in use by {describe_holder(base)}"
+        if not wait:
+            raise OutRootBusy(f"{line}; not waiting (--no-wait)") from None
+        print(f"waiting: {line}", flush=True)
+        lock.acquire()
+    try:
+        _write_holder(base, profile, None)
+        yield lambda stage: _write_holder(base, profile, stage)
+    finally:
+        (base / HOLDER).unlink(missing_ok=True)
+        lock.release()
 
 
 def check_stage(stage: str) -> str:
@@ -259,8 +315,10 @@ def run(
     out_root: str | Path = ROOT,
     backend: str | None = None,
     address: str | None = None,
+    wait: bool = True,
 ) -> list[str]:
-    """Run the stages of a profile in order, skipping those that are current.
+    """Run the stages of a profile in order, skipping those that are current, holding the
+    out-root's lock (`hold_out_root`; `wait=False`: OutRootBusy when another run holds it).
 
     Returns the stages that ran (not skipped). A stage whose notebook raises stops the run
     with a `StageError`. backend, address: how 01 and 02 run (see `stage_parameters`).
@@ -268,6 +326,12 @@ def run(
     check_profile_name(profile)
     stages = [check_stage(only)] if only else list(STAGES)
     base = Path(out_root).resolve()
+    with hold_out_root(base, profile, wait) as mark:
+        return _run_stages(profile, stages, retrain, base, backend, address, mark)
+
+
+def _run_stages(profile, stages, retrain, base, backend, address, mark) -> list[str]:  # noqa: ANN001
+    """`run`'s work, under the out-root's lock."""
     where = paths(profile, base)
     preflight(profile, stages, retrain, base)
     ran = []
@@ -281,6 +345,7 @@ def run(
             print(f"[{stage}] up to date, skipped")
             continue
         print(f"[{stage}] running with profile {profile!r} ({reason})", flush=True)
+        mark(stage)
         t0 = time.time()
         _execute(stage, params, where["executed"] / f"{stage}.ipynb")
         elapsed = time.time() - t0
@@ -305,14 +370,7 @@ def _execute(stage: str, params: dict, executed: Path) -> None:
 
     with atomic_path(executed) as tmp:
         try:
-            pm.execute_notebook(
-                str(ROOT / "notebooks" / f"{stage}.ipynb"),
-                str(tmp),
-                parameters=params,
-                cwd=str(ROOT),
-                progress_bar=True,
-                kernel_name="python3",
-            )
+            _execute_notebook(stage, params, tmp)
         except pm.PapermillExecutionError as err:
             failed = executed.with_suffix(".failed.ipynb")
             os.replace(tmp, failed)
@@ -320,6 +378,22 @@ def _execute(stage: str, params: dict, executed: Path) -> None:
                 f"stage {stage} failed: {err.ename}: {err.evalue} (the notebook: {_rel(failed)})"
             ) from err
         strip_volatile(tmp)
+
+
+def _execute_notebook(stage: str, params: dict, output: Path) -> None:
+    """papermill; on Ctrl-C, SIGTERM or any error the kernel and everything it started are
+    killed before the exception goes on (papermill would leave the kernel's worker pool)."""
+    import papermill as pm
+
+    with stopping.killing_what_it_starts():
+        pm.execute_notebook(
+            str(ROOT / "notebooks" / f"{stage}.ipynb"),
+            str(output),
+            parameters=params,
+            cwd=str(ROOT),
+            progress_bar=True,
+            kernel_name="python3",
+        )
 
 
 # What papermill and Jupyter record that changes on every run although the results do not.
@@ -389,6 +463,11 @@ def main(argv: list[str] | None = None) -> None:
         default=str(ROOT),
         help="where data/, figures/ are written (relative: to the current directory)",
     )
+    parser.add_argument(
+        "--no-wait",
+        action="store_true",
+        help="when another pipeline is writing to the out-root, stop at once instead of waiting",
+    )
     cli.add_debug_flag(parser)
     args = parser.parse_args(argv)
     try:
@@ -402,7 +481,15 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as err:
         parser.error(str(err))
     out_root = resolve_out_root(args.out_root)
-    run(args.profile, args.retrain, args.only, out_root, args.backend, args.address)
+    run(
+        args.profile,
+        args.retrain,
+        args.only,
+        out_root,
+        args.backend,
+        args.address,
+        wait=not args.no_wait,
+    )
 
 
 if __name__ == "__main__":

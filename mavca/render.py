@@ -36,8 +36,6 @@ import weakref
 from typing import NamedTuple
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from mavca import paper
 from mavca.camera import (  # noqa: F401  (re-exported: the renderer's camera conventions)
@@ -48,7 +46,12 @@ from mavca.camera import (  # noqa: F401  (re-exported: the renderer's camera co
     frustum_planes,
     vertical_fov_deg,
 )
+from mavca.quiet import quiet_c_output
 from mavca.worlds.primitives import Primitive, World
+
+with quiet_c_output():  # pybullet prints its build time, from C, on import
+    import pybullet
+    from pybullet_utils import bullet_client
 
 TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a ~5 m panel
 # Facets around cylinders and spheres: about FACET_M wide at 256 px image width, wider for
@@ -554,7 +557,8 @@ class Renderer:
         self.fov_deg, self.near, self.far = float(fov_deg), float(near), float(far)
         self.body_fixed = bool(body_fixed)
         self.world: World | None = None
-        self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with quiet_c_output():  # "argv[0]=", from C, on every connect
+            self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         _OPEN.add(self)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
         self._lists = _SHARED_LISTS  # one set per process: pybullet never frees them

@@ -4,6 +4,7 @@ during training, and the wrapper that feeds SAC a frozen encoder's features inst
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -13,6 +14,7 @@ from gymnasium import spaces
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
+from mavca import stopping
 from mavca.policy import DepthEncoder, to_nchw
 from mavca.pretrain import depth_targets
 from mavca.profiles import Profile
@@ -25,15 +27,23 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
     return Monitor(gym.make(env_id, **kwargs))
 
 
+def make_worker_env(env_id: str, kwargs: dict, driver: int) -> gym.Env:
+    """`make_env` in a SubprocVecEnv worker that ends with `driver`, the training process,
+    however that ends (`stopping.die_with_parent`): SB3's workers otherwise outlive a killed
+    trainer, waiting for commands that never come."""
+    stopping.die_with_parent(driver)
+    return make_env(env_id, kwargs)
+
+
 def make_vec_env(profile: Profile, n_envs: int | None = None, **overrides: Any) -> VecEnv:
     """The profile's training envs: SubprocVecEnv when n_envs > 1 and vec_env is "subproc";
     `overrides` go to every env's constructor (e.g. with_depth=True)."""
     n = profile.env.n_envs if n_envs is None else n_envs
     kwargs = profile.env.gym_kwargs(**overrides)
-    fns = [functools.partial(make_env, profile.env.id, kwargs) for _ in range(n)]
     if n > 1 and profile.env.vec_env == "subproc":
-        return SubprocVecEnv(fns)
-    return DummyVecEnv(fns)
+        worker = functools.partial(make_worker_env, profile.env.id, kwargs, os.getpid())
+        return SubprocVecEnv([worker] * n)
+    return DummyVecEnv([functools.partial(make_env, profile.env.id, kwargs)] * n)
 
 
 def held_out_worlds(n: int, first_seed: int) -> list[World]:
