@@ -40,7 +40,7 @@ def describe(err: BaseException) -> str:
         message = str(err).strip()
         text = (
             message
-            if isinstance(err, ValueError) and message
+            if isinstance(err, ValueError | CLIError) and message
             else f"{type(err).__name__}: {message}"
         )
     return " ".join(text.split())

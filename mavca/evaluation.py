@@ -22,6 +22,7 @@ cluster at `ray_address`); rows are merged the same way, so the results are the 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import itertools
 import json
@@ -364,10 +365,14 @@ def make_env(method: str, scenario: str, v_d: float, image_size: tuple[int, int]
 
 
 def load_policy(policy: Any):
-    """An SB3 model from a path (loaded on CPU), or the model itself."""
+    """An SB3 model from a path (loaded on CPU; as SB3, "x" may mean "x.zip"), or the model
+    itself. A missing file is a FileNotFoundError naming the path as given (SB3 names it with
+    ".zip" appended)."""
     if isinstance(policy, str | os.PathLike):
         from stable_baselines3 import SAC
 
+        if not Path(policy).is_file() and not Path(f"{policy}.zip").is_file():
+            raise FileNotFoundError(errno.ENOENT, "no saved policy", str(policy))
         return SAC.load(str(policy), device="cpu")
     if not hasattr(policy, "predict"):
         raise ValueError(f"policy must be a path to a saved SB3 model or a model, got {policy!r}")

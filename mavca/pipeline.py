@@ -64,11 +64,12 @@ OUTPUTS = {
             "fig3_scenarios.png",
             "fig3_maps.png",
             "fig3_side.png",
+            "fig3_lanes.png",
             "catalog.png",
             "materials.png",
         )
     },
-    "01_train": {"models": ("policy.zip", "info.json")},
+    "01_train": {"models": ("policy.zip", "info.json"), "figures": ("training_curves.png",)},
     "02_evaluate": {},
     "03_tables": {
         "tables": (
@@ -81,6 +82,15 @@ OUTPUTS = {
         )
     },
     "04_figures": {"figures": ("sr_bars.png", "mean_sr.png", "sdod_bars.png", "ace_bars.png")},
+}
+# What a stage writes under names that depend on its parameters or its inputs, as patterns per
+# folder: whatever matches is stamped too (hidden files are not outputs). 01's models folder
+# holds the shipped policies, their logs and profiles (its own and each training seed's).
+# training_curves.png, which 04 redraws from the same log, is 01's.
+OUTPUT_PATTERNS = {
+    "01_train": {"models": ("*", "seeds/seed_*/*")},
+    "03_tables": {"tables": ("across_seeds.*",)},
+    "04_figures": {"figures": ("fig5_*.png", "trial_*.mp4", "across_seeds.png")},
 }
 
 
@@ -229,14 +239,19 @@ def stage_key(profile: str, stage: str, params: dict, sources: str, stamps: Path
 
 
 def stage_outputs(stage: str, where: dict[str, Path]) -> list[Path]:
-    """The files a finished stage must have left (its executed notebook included), and the
-    training seeds' models (01) and results (02) that are there (mavca.sweep's folders)."""
+    """The files a finished stage must have left (its executed notebook included), the
+    training seeds' models (01) and results (02) that are there (mavca.sweep's folders), and
+    whatever else it wrote (`OUTPUT_PATTERNS`)."""
     files = [where["executed"] / f"{stage}.ipynb"]
     for folder, names in OUTPUTS[stage].items():
         files += [where[folder] / name for name in names]
     if stage == "01_train":
         for seed_dir in sorted(where["models"].glob("seeds/seed_*")):
             files += [seed_dir / name for name in OUTPUTS[stage]["models"]]
+    for folder, patterns in OUTPUT_PATTERNS.get(stage, {}).items():
+        for pattern in patterns:
+            found = where[folder].glob(pattern)
+            files += sorted(p for p in found if p.is_file() and not p.name.startswith("."))
     if stage == "02_evaluate":
         from mavca import evaluation
 
@@ -282,10 +297,10 @@ def stale_reason(stage: str, key: str, where: dict[str, Path], base: Path) -> st
     return None
 
 
-def preflight(profile: str, stages: list[str], retrain: bool, out_root: str | Path) -> None:
-    """Fail before any trial is flown: the outputs must be writable, the policy present."""
-    where = paths(profile, out_root)
-    for folder in where.values():
+def check_writable(profile: str, out_root: str | Path) -> None:
+    """Every output folder of `profile` under `out_root` can be created and written, or a
+    CLIError naming the out-root and the folder."""
+    for folder in paths(profile, out_root).values():
         try:
             folder.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryFile(dir=folder):
@@ -295,6 +310,12 @@ def preflight(profile: str, stages: list[str], retrain: bool, out_root: str | Pa
                 f"cannot write the outputs under --out-root {Path(out_root)}: "
                 f"{err.strerror or err} ({err.filename or folder})"
             ) from err
+
+
+def preflight(profile: str, stages: list[str], retrain: bool, out_root: str | Path) -> None:
+    """Fail before any trial is flown: the outputs must be writable, the policy present."""
+    where = paths(profile, out_root)
+    check_writable(profile, out_root)
     trains = stage_parameters(profile, "01_train", retrain, out_root)["retrain"]
     if "02_evaluate" in stages and not (trains and "01_train" in stages):
         from mavca import models
@@ -326,6 +347,7 @@ def run(
     check_profile_name(profile)
     stages = [check_stage(only)] if only else list(STAGES)
     base = Path(out_root).resolve()
+    check_writable(profile, base)
     with hold_out_root(base, profile, wait) as mark:
         return _run_stages(profile, stages, retrain, base, backend, address, mark)
 

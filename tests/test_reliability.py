@@ -488,3 +488,291 @@ def test_the_memory_guard_is_one_line(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.startswith("mavca.train: error: the replay buffer needs 1024.0 GiB")
     assert err.count("\n") == 1
+
+
+# --- 9. a stopped run leaves no process behind ----------------------------------------------
+# Each run gets a tag in its environment, which every process it starts inherits (workers,
+# forkserver, kernels): what still carries the tag after the run ended outlived it.
+def _tagged(tag: str) -> list[str]:
+    """The processes whose environment holds MAVCA_RUN_TAG=tag: "pid cmdline" each."""
+    found = []
+    for name in os.listdir("/proc"):
+        try:
+            environ = Path(f"/proc/{name}/environ").read_bytes().split(b"\0")
+            cmdline = Path(f"/proc/{name}/cmdline").read_bytes().replace(b"\0", b" ")
+        except (OSError, ValueError):
+            continue
+        if f"MAVCA_RUN_TAG={tag}".encode() in environ:
+            found.append(f"{name} {cmdline.decode(errors='replace')[:120]}")
+    return found
+
+
+def _tagged_env(tag: str) -> dict:
+    root = str(Path(__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    return dict(os.environ, MAVCA_RUN_TAG=tag, PYTHONPATH=path, OMP_NUM_THREADS="1")
+
+
+def _wait_for(condition, timeout: float, what: str) -> None:
+    import time
+
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.2)
+
+
+def _left_after(tag: str, seconds: float = 10.0) -> list[str]:
+    """What still carries the tag `seconds` after the run ended (polled, so usually sooner)."""
+    import time
+
+    end = time.monotonic() + seconds
+    while _tagged(tag) and time.monotonic() < end:
+        time.sleep(0.2)
+    return _tagged(tag)
+
+
+def _start_tagged(args: list[str], tmp_path: Path, **kwargs) -> tuple[subprocess.Popen, str]:
+    import uuid
+
+    tag = uuid.uuid4().hex
+    proc = subprocess.Popen(
+        args,
+        env=_tagged_env(tag),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        **kwargs,
+    )
+    return proc, tag
+
+
+FLY_WITH_A_POOL = textwrap.dedent(
+    f"""
+    import sys
+    from mavca import evaluation
+    if __name__ == "__main__":
+        evaluation.run_trials("apf", "PG", 3.5, n_trials=60, seed=0, out_dir=sys.argv[1],
+                              image_size={SMALL}, progress=False, workers=2)
+    """
+)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_stopped_evaluation_leaves_no_process(tmp_path, sig):
+    """The driver, its forkserver and both workers are gone at most 10 s after the signal; the
+    rows on disk are whole and the next run flies only what is missing."""
+    import signal
+
+    script = tmp_path / "fly.py"
+    script.write_text(FLY_WITH_A_POOL)
+    proc, tag = _start_tagged([sys.executable, str(script), str(tmp_path)], tmp_path)
+    # driver + resource tracker + forkserver + 2 workers, and a first row recorded
+    _wait_for(lambda: len(_tagged(tag)) >= 5 and _csv(tmp_path).exists(), 60, "the pool")
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode != 0
+    if sig == "SIGTERM":
+        assert err.strip().splitlines()[-1].endswith("stopped; run it again to resume")
+    assert _left_after(tag) == []
+    table, problems = evaluation.read_results(_csv(tmp_path), CELL)
+    assert problems == [] and 0 < len(table) < 60 and table.seed.is_unique
+
+
+def test_training_envs_end_with_a_killed_trainer(tmp_path):
+    """SB3's SubprocVecEnv workers (the cpu profile trains with two) end with their trainer."""
+    import signal
+
+    script = textwrap.dedent(
+        """
+        import time
+        from mavca.profiles import load_profile
+        from mavca.vecenv import make_vec_env
+        if __name__ == "__main__":
+            venv = make_vec_env(load_profile("cpu"), image_size=(36, 64))
+            venv.reset()
+            print("ready", flush=True)
+            time.sleep(600)
+        """
+    )
+    (tmp_path / "envs.py").write_text(script)
+    proc, tag = _start_tagged([sys.executable, str(tmp_path / "envs.py")], tmp_path)
+    assert proc.stdout.readline() == "ready\n"
+    assert len(_tagged(tag)) >= 3  # trainer + 2 env workers (+ forkserver)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert _left_after(tag) == []
+
+
+def test_sigterm_stops_a_cli_like_ctrl_c(tmp_path):
+    """Every entry point goes through cli.run: SIGTERM is one line and exit status 143."""
+    import signal
+
+    script = textwrap.dedent(
+        """
+        import sys, time
+        from mavca import cli
+        def main(argv):
+            print("ready", flush=True)
+            time.sleep(600)
+        sys.exit(cli.run(main, [], "mavca.demo"))
+        """
+    )
+    proc, _ = _start_tagged([sys.executable, "-c", script], tmp_path)
+    assert proc.stdout.readline() == "ready\n"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 143
+    assert err == "mavca.demo: stopped; run it again to resume\n"
+
+
+def _smoke_out_root_with_a_policy(tmp_path: Path) -> Path:
+    """An out-root whose smoke models are the committed cpu policy (same image size), so that
+    stage 02 runs without training first."""
+    from mavca import pipeline
+
+    out = tmp_path / "out"
+    shutil.copytree(pipeline.paths("cpu")["models"], pipeline.paths("smoke", out)["models"])
+    return out
+
+
+def test_a_stopped_pipeline_leaves_no_process(tmp_path):
+    """SIGTERM while stage 02's kernel flies trials on a worker pool: the pipeline, the
+    kernel, its forkserver and its workers are gone at most 10 s later; one line, 143."""
+    import signal
+
+    out = _smoke_out_root_with_a_policy(tmp_path)
+    args = [sys.executable, "-m", "mavca.pipeline", "--profile", "smoke", "--only", "02"]
+    proc, tag = _start_tagged([*args, "--out-root", str(out)], tmp_path)
+    forkserver = "multiprocessing.forkserver"
+    _wait_for(lambda: any(forkserver in p for p in _tagged(tag)), 90, "the kernel's pool")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 143
+    assert err.strip().splitlines()[-1] == "mavca.pipeline: stopped; run it again to resume"
+    assert _left_after(tag) == []
+
+
+# --- 10. one pipeline at a time per out-root -----------------------------------------------
+HOLD = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+    from mavca import pipeline
+    with pipeline.hold_out_root(Path(sys.argv[1]), "smoke") as mark:
+        mark("01_train")
+        print("holding", flush=True)
+        time.sleep(600)
+    """
+)
+
+
+def test_a_busy_out_root_is_refused_with_its_holder_and_taken_over_once_it_dies(tmp_path):
+    import signal
+
+    from mavca import pipeline
+
+    holder, _ = _start_tagged([sys.executable, "-c", HOLD, str(tmp_path)], tmp_path)
+    assert holder.stdout.readline() == "holding\n"
+    out = _cli("--profile", "smoke", "--no-wait", "--out-root", str(tmp_path))
+    assert out.returncode == 1 and out.stdout == ""
+    assert out.stderr == (
+        f"mavca.pipeline: error: out-root {tmp_path} is in use by PID {holder.pid} "
+        "(profile smoke, stage 01_train); not waiting (--no-wait) (--debug shows the traceback)\n"
+    )
+    holder.send_signal(signal.SIGKILL)  # no clean-up: the kernel drops its flock
+    holder.wait(timeout=10)
+    with pipeline.hold_out_root(tmp_path, "smoke", wait=False):
+        assert json.loads((tmp_path / pipeline.HOLDER).read_text())["pid"] == os.getpid()
+    assert not (tmp_path / pipeline.HOLDER).exists()
+
+
+def test_a_second_pipeline_waits_saying_for_whom(tmp_path, fake_stages, capsys):
+    import threading
+    import time
+
+    from mavca import pipeline
+
+    holder, _ = _start_tagged([sys.executable, "-c", HOLD, str(tmp_path)], tmp_path)
+    assert holder.stdout.readline() == "holding\n"
+    threading.Timer(2.0, holder.kill).start()
+    t0 = time.monotonic()
+    assert pipeline.run("smoke", out_root=tmp_path) == list(pipeline.STAGES)
+    assert time.monotonic() - t0 > 1.5
+    holder.wait(timeout=10)
+    waiting = [line for line in capsys.readouterr().out.splitlines() if "in use" in line]
+    assert waiting == [
+        f"waiting: out-root {tmp_path} is in use by PID {holder.pid} "
+        "(profile smoke, stage 01_train)"
+    ]
+
+
+@pytest.mark.slow
+def test_two_pipelines_on_one_out_root_train_each_seed_once(tmp_path):
+    """Two `--only 01` smoke runs 3 s apart on one out-root (smoke retrains): the second waits,
+    then finds the stage current. Both exit 0; every seed has one training segment."""
+    import time
+
+    from mavca import pipeline
+
+    args = [sys.executable, "-m", "mavca.pipeline", "--profile", "smoke", "--only", "01"]
+    first, _ = _start_tagged([*args, "--out-root", str(tmp_path)], tmp_path)
+    time.sleep(3)
+    second, _ = _start_tagged([*args, "--out-root", str(tmp_path)], tmp_path)
+    outs = [p.communicate(timeout=300) for p in (first, second)]
+    assert [first.returncode, second.returncode] == [0, 0], [err[-2000:] for _, err in outs]
+    assert "[01_train] up to date, skipped" in outs[1][0]
+    assert f"is in use by PID {first.pid} (profile smoke" in outs[1][0]
+    models = pipeline.paths("smoke", tmp_path)["models"]
+    for seed_dir in [models, *sorted(models.glob("seeds/seed_*"))]:
+        info = json.loads((seed_dir / "train_info.json").read_text())
+        assert [(s["from_step"], s["to_step"]) for s in info["segments"]] == [(0, 300)]
+
+
+# --- 11. a rerun changes no byte -------------------------------------------------------------
+@pytest.mark.slow
+def test_a_rerun_writes_the_same_executed_notebook(tmp_path):
+    """Stage 00 (pybullet's renders) run twice from scratch: the same bytes. pybullet's C-level
+    prints ("argv[0]=", its build time) once landed in cell outputs in timing-dependent chunks."""
+    from mavca import pipeline
+
+    where = pipeline.paths("smoke", tmp_path)
+    executed = where["executed"] / "00_environments.ipynb"
+    assert pipeline.run("smoke", only="00", out_root=tmp_path) == ["00_environments"]
+    first = executed.read_bytes()
+    (where["stamps"] / "00_environments.json").unlink()
+    assert pipeline.run("smoke", only="00", out_root=tmp_path) == ["00_environments"]
+    assert executed.read_bytes() == first
+    assert b"argv[0]" not in first and b"build time" not in first
+
+
+def test_outputs_with_variable_names_are_stamped(tmp_path):
+    """fig5_<scenario>.png and the trial videos (04), the seeds' logs (01): each is in its
+    stage's stamp, so deleting or editing one makes the stage run again."""
+    from mavca import pipeline
+
+    where = pipeline.paths("smoke", tmp_path)
+    for name in ("fig5_PG.png", "trial_sac_PG_v3.5_seed0.mp4", "across_seeds.png"):
+        (where["figures"] / name).parent.mkdir(parents=True, exist_ok=True)
+        (where["figures"] / name).write_text("x")
+    (where["models"] / "seeds" / "seed_1").mkdir(parents=True)
+    (where["models"] / "seeds" / "seed_1" / "progress.csv").write_text("x")
+    figures = pipeline.stage_outputs("04_figures", where)
+    assert {p.name for p in figures} >= {"fig5_PG.png", "trial_sac_PG_v3.5_seed0.mp4"}
+    assert where["models"] / "seeds" / "seed_1" / "progress.csv" in pipeline.stage_outputs(
+        "01_train", where
+    )
+
+
+# --- 12. errors name what the user gave ------------------------------------------------------
+def test_a_missing_policy_is_named_as_given(tmp_path):
+    from mavca import cli
+
+    missing = tmp_path / "policy.zip"
+    with pytest.raises(FileNotFoundError) as err:
+        evaluation.load_policy(str(missing))
+    assert cli.describe(err.value) == f"no saved policy: {missing}"
+    with pytest.raises(FileNotFoundError, match="no saved policy"):
+        evaluation.run_trials("sac", "PG", 3.5, n_trials=1, policy=missing, out_dir=tmp_path)
