@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 STOP_MESSAGE = "stopped; run it again to resume"
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -36,15 +36,22 @@ def _raise_stopped(signum: int, frame: object) -> None:
 
 
 @contextlib.contextmanager
-def stop_on_sigterm() -> Iterator[None]:
-    """SIGTERM raises `Stopped` inside the block (main thread only: Python delivers signals
-    there; elsewhere, or when already installed, nothing changes). The previous handler comes
-    back afterwards."""
-    main = threading.current_thread() is threading.main_thread()
-    if not main or signal.getsignal(signal.SIGTERM) is _raise_stopped:
+def stop_on_sigterm(first: Callable[[], None] | None = None) -> Iterator[None]:
+    """SIGTERM raises `Stopped` inside the block, after calling `first` if given (main thread
+    only: Python delivers signals there; elsewhere nothing changes). The previous handler
+    comes back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _raise_stopped)
+    if first is None:
+        handler = _raise_stopped
+    else:
+
+        def handler(signum: int, frame: object) -> None:
+            first()
+            _raise_stopped(signum, frame)
+
+    previous = signal.signal(signal.SIGTERM, handler)
     try:
         yield
     finally:
@@ -136,14 +143,20 @@ def kill_processes(pids: Iterable[int]) -> None:
 
 @contextlib.contextmanager
 def killing_what_it_starts() -> Iterator[None]:
-    """On any exception (Ctrl-C and SIGTERM included) kill every process started within the
-    block, and their descendants, before the exception goes on."""
+    """On any exception (Ctrl-C included) kill every process started within the block, and
+    their descendants, before the exception goes on; on SIGTERM kill them first, then stop
+    (a library that handles the stop, as nbclient interrupting its kernel, finds them gone)."""
     before = set(descendants())
-    try:
-        yield
-    except BaseException:
+
+    def kill() -> None:
         kill_processes(set(descendants()) - before)
-        raise
+
+    with stop_on_sigterm(kill):
+        try:
+            yield
+        except BaseException:
+            kill()
+            raise
 
 
 def end_pool(pool: object) -> None:
