@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -16,6 +15,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from mavca import paper
+from mavca.atomic import atomic_path
 from mavca.envs import TeleopEnv
 from mavca.evaluation import load_trajectory, trajectory_path
 from mavca.plotting import draw_world_side, draw_world_topdown
@@ -26,9 +26,9 @@ from mavca.worlds.materials import texture_rgb
 
 
 def save(fig: Figure, path: str, dpi: int = 110) -> str:
-    """Save a figure (PNG), creating its folder; returns the path."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    """Save a figure (PNG), atomically, creating its folder; returns the path."""
+    with atomic_path(path) as tmp:  # keeps the suffix: matplotlib picks the format from it
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     return path
 
 

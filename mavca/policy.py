@@ -32,6 +32,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
 
+from mavca.atomic import atomic_path
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)  # torchvision's normalisation of ImageNet models
 IMAGENET_STD = (0.229, 0.224, 0.225)
 RESNET34_LAYERS = (3, 4, 6, 3)  # BasicBlocks per stage (He et al. 2016, Table 1)
@@ -350,7 +352,8 @@ def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> 
         "embed_dim": encoder.embed_dim,
         "head": encoder.head_kind,
     }
-    th.save({"config": config, "state_dict": encoder.state_dict(), "meta": meta}, Path(path))
+    with atomic_path(path) as tmp:  # a killed run leaves no half encoder to resume from
+        th.save({"config": config, "state_dict": encoder.state_dict(), "meta": meta}, tmp)
 
 
 def load_depth_encoder(path: str | Path) -> DepthEncoder:

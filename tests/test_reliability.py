@@ -638,9 +638,11 @@ def _smoke_out_root_with_a_policy(tmp_path: Path) -> Path:
     return out
 
 
-def test_a_stopped_pipeline_leaves_no_process(tmp_path):
-    """SIGTERM while stage 02's kernel flies trials on a worker pool: the pipeline, the
-    kernel, its forkserver and its workers are gone at most 10 s later; one line, 143."""
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_stopped_pipeline_leaves_no_process(tmp_path, sig):
+    """SIGTERM or SIGKILL while stage 02's kernel flies trials on a worker pool: the pipeline,
+    the kernel, its forkserver and its workers are gone at most 10 s later; SIGTERM says so in
+    one line and exits 143. (./reproduce.sh execs the pipeline: its PID is the pipeline's.)"""
     import signal
 
     out = _smoke_out_root_with_a_policy(tmp_path)
@@ -648,10 +650,11 @@ def test_a_stopped_pipeline_leaves_no_process(tmp_path):
     proc, tag = _start_tagged([*args, "--out-root", str(out)], tmp_path)
     forkserver = "multiprocessing.forkserver"
     _wait_for(lambda: any(forkserver in p for p in _tagged(tag)), 90, "the kernel's pool")
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=20)
-    assert proc.returncode == 143
-    assert err.strip().splitlines()[-1] == "mavca.pipeline: stopped; run it again to resume"
+    if sig == "SIGTERM":
+        assert proc.returncode == 143
+        assert err.strip().splitlines()[-1] == "mavca.pipeline: stopped; run it again to resume"
     assert _left_after(tag) == []
 
 
