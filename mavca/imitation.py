@@ -25,6 +25,7 @@ exported as the usual pixel SAC model (encoder inside), so evaluation is unchang
 from __future__ import annotations
 
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -33,6 +34,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from mavca import stopping
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.pretrain import fit_depth_encoder
@@ -139,15 +141,19 @@ def collect(
 
 
 def collect_parallel(n_steps: int, workers: int, seed: int, **kwargs) -> dict[str, np.ndarray]:  # noqa: ANN003
-    """`collect` split over worker processes; arrays concatenated, stats summed."""
+    """`collect` split over worker processes; arrays concatenated, stats summed. The workers
+    end with this process, however it ends, and at once on an error, Ctrl-C or SIGTERM."""
     per = [n_steps // workers + (i < n_steps % workers) for i in range(workers)]
-    with ProcessPoolExecutor(workers) as pool:
-        parts = list(
-            pool.map(
-                _collect_kw,
-                [dict(kwargs, seed=seed * 100 + i, n_steps=n) for i, n in enumerate(per)],
-            )
-        )
+    pool = ProcessPoolExecutor(
+        workers, initializer=stopping.die_with_parent, initargs=(os.getpid(),)
+    )
+    try:
+        jobs = [dict(kwargs, seed=seed * 100 + i, n_steps=n) for i, n in enumerate(per)]
+        parts = list(pool.map(_collect_kw, jobs))
+    except BaseException:
+        stopping.end_pool(pool)
+        raise
+    pool.shutdown()
     out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "stats"}
     out["stats"] = np.sum([p["stats"] for p in parts], axis=0)
     return out
