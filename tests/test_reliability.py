@@ -738,17 +738,26 @@ def test_two_pipelines_on_one_out_root_train_each_seed_once(tmp_path):
 @pytest.mark.slow
 def test_a_rerun_writes_the_same_executed_notebook(tmp_path):
     """Stage 00 (pybullet's renders) run twice from scratch: the same bytes. pybullet's C-level
-    prints ("argv[0]=", its build time) once landed in cell outputs in timing-dependent chunks."""
+    prints ("argv[0]=", its build time) once landed in cell outputs in timing-dependent chunks.
+    The pipeline runs as from a shell: ipykernel does not capture file descriptor output when
+    it sees PYTEST_CURRENT_TEST, which would hide the problem."""
     from mavca import pipeline
 
     where = pipeline.paths("smoke", tmp_path)
     executed = where["executed"] / "00_environments.ipynb"
-    assert pipeline.run("smoke", only="00", out_root=tmp_path) == ["00_environments"]
-    first = executed.read_bytes()
-    (where["stamps"] / "00_environments.json").unlink()
-    assert pipeline.run("smoke", only="00", out_root=tmp_path) == ["00_environments"]
-    assert executed.read_bytes() == first
-    assert b"argv[0]" not in first and b"build time" not in first
+    env = _tagged_env("rerun")
+    env.pop("PYTEST_CURRENT_TEST", None)
+    args = [sys.executable, "-m", "mavca.pipeline", "--profile", "smoke", "--only", "00"]
+    runs = []
+    for _ in range(2):
+        (where["stamps"] / "00_environments.json").unlink(missing_ok=True)
+        out = subprocess.run(
+            [*args, "--out-root", str(tmp_path)], env=env, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs.append(executed.read_bytes())
+    assert b"argv[0]" not in runs[0] and b"build time" not in runs[0]
+    assert runs[1] == runs[0]
 
 
 def test_outputs_with_variable_names_are_stamped(tmp_path):
