@@ -60,19 +60,21 @@ def stop_on_sigterm(first: Callable[[], None] | None = None) -> Iterator[None]:
 
 def _alive(pid: int) -> bool:
     """Whether process `pid` runs (a zombie has ended: it is only waiting to be reaped)."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
-    except FileNotFoundError:
-        return False
-    except OSError:  # no /proc: ask the kernel
+    if os.path.exists("/proc/self/stat"):
         try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
+            with open(f"/proc/{pid}/stat", "rb") as f:
+                return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+        except (FileNotFoundError, ProcessLookupError):
             return False
-        except PermissionError:
-            return True
-        return True
+        except OSError:
+            return True  # there, but not ours to read
+    try:  # no /proc: ask the kernel
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
 
 
 def _watch(pid: int) -> None:
