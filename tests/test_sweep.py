@@ -121,7 +121,8 @@ def test_a_killed_sweep_flies_only_the_missing_trials(process_sweep, tmp_path):
 
 def test_pipeline_outputs_and_key_of_the_seeds(process_sweep, tmp_path):
     _, proc = process_sweep
-    where = {"executed": tmp_path, "models": proc / "models", "results": proc / "results"}
+    where = pipeline.paths("smoke", tmp_path)
+    where.update(executed=tmp_path, models=proc / "models", results=proc / "results")
     trained = pipeline.stage_outputs("01_train", where)
     assert sweep.model_dir(proc / "models", 1) / "policy.zip" in trained
     flown = pipeline.stage_outputs("02_evaluate", where)
