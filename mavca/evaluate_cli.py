@@ -52,7 +52,13 @@ def parser() -> argparse.ArgumentParser:
         metavar="V",
         help="requested speeds [m/s] (default: 2.0 3.0 3.5)",
     )
-    p.add_argument("--trials", type=int, default=10, help="noisy trials per cell, seeds 0.. (10)")
+    p.add_argument("--trials", type=int, default=10, help="noisy trials per cell (10)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="first trial seed: trial k flies seed + k (default 0)"
+    )
+    p.add_argument(
+        "--no-trajectories", action="store_true", help="write the rows only, no trajectory files"
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument(
         "--out-root",
@@ -80,6 +86,8 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     for name in ("trials", "workers"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.policy and not Path(args.policy).is_file():
         raise ValueError(f"--policy {args.policy}: no such file")
     out = Path(args.out_root)
@@ -88,7 +96,9 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         scenarios,
         speeds,
         n_trials=args.trials,
+        seed=args.seed,
         policy=args.policy,
+        save_trajectories=not args.no_trajectories,
         workers=args.workers,
         out_dir=out,
         progress=not args.no_progress,

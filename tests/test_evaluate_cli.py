@@ -26,6 +26,16 @@ def test_the_documented_apf_example_writes_a_row_and_prints_sr(tmp_path):
     assert float(sr_line.split()[3]) == float(rows.success.iloc[0])
 
 
+def test_seed_and_no_trajectories_fly_the_given_seeds_and_keep_rows_only(tmp_path):
+    out = tmp_path / "eval"
+    argv = ["--method", "apf", "--scenarios", "PG", "--speeds", "3.5", "--trials", "2"]
+    argv += ["--seed", "10", "--no-trajectories", "--no-progress", "--out-root", str(out)]
+    table = evaluate_cli.main(argv)
+    rows = pd.read_csv(out / "apf_PG_v3.5.csv")
+    assert rows.seed.tolist() == [10, 11] and int(table.n_trials.iloc[0]) == 2
+    assert not (out / "trajectories").exists()
+
+
 def test_help_names_every_option():
     text = evaluate_cli.parser().format_help()
     for option in ("--policy", "--method", "--scenarios", "--speeds", "--trials", "--workers"):
@@ -41,6 +51,7 @@ def test_help_names_every_option():
         (["--method", "pid"], "'apf', 'sac'"),
         (["--scenarios", "PG"], "--policy PATH"),
         (["--method", "apf", "--trials", "0"], "--trials must be an integer >= 1"),
+        (["--method", "apf", "--seed", "-1"], "--seed must be an integer >= 0"),
     ],
 )
 def test_a_bad_choice_is_one_line_naming_the_valid_ones(argv, named, capsys, tmp_path):
