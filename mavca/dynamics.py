@@ -105,6 +105,14 @@ def propagate_attitude(
     return U @ Vt
 
 
+def _cross(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """x × y of two 3-vectors: the products and differences np.cross takes, in its order (the
+    same bits), without its axis handling (about 20 us a call, a tenth of a vector-env step)."""
+    x0, x1, x2 = x
+    y0, y1, y2 = y
+    return np.array([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0])
+
+
 def rotate_attitude(R: np.ndarray, a: np.ndarray, a_next: np.ndarray) -> np.ndarray:
     """Exact solution of R' = R [omega]x over a period of constant jerk, omega_3 = 0.
 
@@ -114,7 +122,7 @@ def rotate_attitude(R: np.ndarray, a: np.ndarray, a_next: np.ndarray) -> np.ndar
     inertial axis, by the angle between the two thrust directions.
     """
     f0, f1 = a + GRAVITY_VECTOR, a_next + GRAVITY_VECTOR
-    axis = np.cross(f0, f1)
+    axis = _cross(f0, f1)
     s = float(np.linalg.norm(axis))
     if s < 1e-15:
         return R
