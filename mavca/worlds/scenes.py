@@ -169,7 +169,7 @@ def line_blocks(prims: Sequence[Primitive], x_max: float, radius: float = paper.
     spans = sorted(
         (float(p.aabb()[0][0]), float(p.aabb()[1][0]))
         for p in prims
-        if p.label not in STRUCTURE_LABELS and line_distance([p], x_max) <= radius
+        if p.label not in STRUCTURE_LABELS and near_line((p,), x_max, radius)
     )
     count, end = 0, -math.inf
     for x0, x1 in spans:
