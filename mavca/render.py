@@ -47,7 +47,7 @@ from mavca.camera import (  # noqa: F401  (re-exported: the renderer's camera co
     vertical_fov_deg,
 )
 from mavca.quiet import quiet_c_output
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.primitives import Primitive, World, rotations
 
 with quiet_c_output():  # pybullet prints its build time, from C, on import
     import pybullet
@@ -243,19 +243,6 @@ def chunk_mesh(
     return _concat(parts)
 
 
-def _rotations(rpy: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) of many primitives at once, (N, 3) -> (N, 3, 3)."""
-    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy).T, np.sin(rpy).T
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-            np.stack([-sp, cp * sr, cp * cr], axis=-1),
-        ],
-        axis=1,
-    )
-
-
 @functools.lru_cache(maxsize=4096)
 def _sphere_local(radius: float, tile: float, facet_m: float) -> tuple[np.ndarray, ...]:
     """A sphere mesh in its own frame, outward-wound (cached: sizes repeat across worlds)."""
@@ -350,7 +337,7 @@ def world_mesh(prims: tuple[Primitive, ...], facet_m: float, chunk_m: float = CH
         return WorldMesh(np.empty((0, 3)), np.empty((0, 3)), np.empty((0, 2)), [])
     kinds = [q.kind for q in prims]
     pos = np.array([q.position for q in prims], dtype=float)
-    rot = _rotations(np.array([q.rpy for q in prims], dtype=float))
+    rot = rotations(np.array([q.rpy for q in prims], dtype=float))
     tiles = {m: _texture_tile(m) for m in {q.material for q in prims}}
     tile = np.array([tiles[q.material] for q in prims])
     half = np.array([(q.size * 3)[:3] if q.kind == "sphere" else

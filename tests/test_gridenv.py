@@ -1,8 +1,6 @@
 """TeleopGrid-v0: the grid against the renderer, states against Teleop-v0, the vector env, SB3,
 bad input, and the speed-ups that must not change anything (worlds, collisions)."""
 
-import hashlib
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -282,7 +280,7 @@ def test_nan_commands_are_refused(v):
 
 # --- Speed-ups that must change nothing -------------------------------------------------------
 
-# sha256 (first 16 hex digits) of the rounded primitives; the unrounded ones were checked equal
+# World.fingerprint (rounded primitives); the unrounded ones were checked equal
 # on main (7771efc) without the generation speed-ups: evaluation scenarios depend on worlds
 # staying identical.
 WORLD_HASHES = {
@@ -295,16 +293,6 @@ WORLD_HASHES = {
 }
 
 
-def world_hash(world: World) -> str:
-    """Rounded to 1e-9: numpy's vectorised trigonometry may differ in the last bit between
-    CPUs, which must not read as another world (tests/test_worlds.py does the same)."""
-    parts = [
-        (p.kind, *(round(v, 9) + 0.0 for v in p.position + p.size + p.rpy), p.material, p.label)
-        for p in world.primitives
-    ]
-    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
-
-
 @pytest.mark.parametrize("name", sorted(WORLD_HASHES))
 def test_generated_worlds_are_unchanged(name):
     if name.startswith("train"):
@@ -315,7 +303,7 @@ def test_generated_worlds_are_unchanged(name):
         world = scenarios.heldout_corridor(7, "TU")
     else:
         world = scenes.football_pitch(3101) if name == "FP" else scenes.playground(4101)
-    assert world_hash(world) == WORLD_HASHES[name]
+    assert world.fingerprint() == WORLD_HASHES[name]
 
 
 def test_collider_broad_test_changes_no_answer(monkeypatch):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
 
 import matplotlib
@@ -346,19 +345,9 @@ SCENARIO_HASHES = {
 }
 
 
-def primitives_hash(world: World) -> str:
-    """Rounded to 1e-9 m (rad): numpy's vectorised trigonometry may differ in the last bit
-    between CPUs (SIMD or not), which must not read as another world."""
-    parts = [
-        (p.kind, *(round(v, 9) + 0.0 for v in p.position + p.size + p.rpy), p.material, p.label)
-        for p in world.primitives
-    ]
-    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
-
-
 @pytest.mark.parametrize("name", sorted(SCENARIO_HASHES))
 def test_each_fixed_scenario_is_the_world_its_hash_names(name):
-    assert primitives_hash(make_world(name)) == SCENARIO_HASHES[name]
+    assert make_world(name).fingerprint() == SCENARIO_HASHES[name]
 
 
 def test_the_hard_suite_keeps_the_barrier_corridors_geometry():

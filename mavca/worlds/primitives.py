@@ -6,6 +6,7 @@ all derived from this one description, never from a second copy of the scene.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 
@@ -15,6 +16,7 @@ KINDS = ("box", "cylinder", "sphere")
 # labels of a scene's structure (not obstacles placed in it): maps draw it lightly, lanes ignore it
 STRUCTURE_LABELS = ("floor", "ceiling", "wall", "ground", "fence")
 RPY_CACHE_SIZE = 4096  # orientations whose rotation matrix is kept (a corridor uses ~1000)
+FINGERPRINT_DECIMALS = 9  # numpy's vectorised trigonometry may differ in the last bit by CPU
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,16 @@ class World:
     def obstacles(self, label: str | None = None) -> list[Primitive]:
         """Primitives, optionally only those with a given label."""
         return [p for p in self.primitives if label is None or p.label == label]
+
+    def fingerprint(self) -> str:
+        """A hash of every primitive (kind, pose, size, material, label), its numbers rounded to
+        FINGERPRINT_DECIMALS so that the same world reads the same on every CPU."""
+        parts = [
+            (p.kind, *(round(v, FINGERPRINT_DECIMALS) + 0.0 for v in p.position + p.size + p.rpy),
+             p.material, p.label)
+            for p in self.primitives
+        ]  # fmt: skip
+        return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
 def cached_rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
