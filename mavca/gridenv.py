@@ -159,10 +159,12 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
     Corridor pool (scenario "train", no `world`): the sub-envs fly a pool of
     min(N, POOL_SIZE) corridors, drawn at `reset` from the pool's own generator (seeded from
     the reset seed). Each episode start takes the next pool slot in turn, and every
-    REFRESH_EVERY episode starts the oldest corridor is replaced by a fresh one, generated
-    inside the step that needs it (so measured steps/s include it): a corridor serves about
-    REFRESH_EVERY episodes in all, and episodes of N sub-envs lasting L steps see a fresh
-    corridor every REFRESH_EVERY L / N vector steps. With a fixed world every sub-env flies it.
+    `refresh_every` (default REFRESH_EVERY) episode starts the oldest corridor is replaced by a
+    fresh one, generated inside the step that needs it (so measured steps/s include it): a
+    corridor serves about `refresh_every` episodes in all, and episodes of N sub-envs lasting L
+    steps see a fresh corridor every refresh_every L / N vector steps. Training sets it low
+    (`mavca.ppo`: one fresh corridor every 8 episodes) so that it sees thousands of corridors.
+    With a fixed world every sub-env flies it.
 
     Info: arrays over sub-envs of "collision", "deviation_exceeded", "step" and "v_d" (N, 3).
     """
@@ -181,9 +183,12 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         depth_max: float = DEPTH_MAX,
         rays: tuple[int, int] = RAY_IMAGE,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        refresh_every: int = REFRESH_EVERY,
     ) -> None:
-        if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        for name, value in (("num_envs", num_envs), ("refresh_every", refresh_every)):
+            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        self.refresh_every = int(refresh_every)
         mode = AutoresetMode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP, got DISABLED")
@@ -288,10 +293,10 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         env._start(env.world)
 
     def _take_corridor(self) -> tuple:
-        """The next pool slot's (world, scene, collider); every REFRESH_EVERY calls the
+        """The next pool slot's (world, scene, collider); every `refresh_every` calls the
         oldest corridor is replaced first."""
         self._starts += 1
-        if self._starts % REFRESH_EVERY == 0:
+        if self._starts % self.refresh_every == 0:
             self._pool = self._pool[1:] + [self._fresh_corridor()]
         self._next_slot = (self._next_slot + 1) % len(self._pool)
         return self._pool[self._next_slot]
