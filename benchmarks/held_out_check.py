@@ -11,6 +11,15 @@ worker processes.
 
 A policy given as A.zip+B.zip+C.zip is flown as an ensemble: the mean of their deterministic
 actions, each policy seeing the same RGB frame and state through its own encoder.
+
+`--group` flies fresh scenes of another kind instead, for transfer: "tu" (TU-style
+corridors: held-out catalog and materials), "hb" (barrier corridors, TL catalog), "fp" and "pg"
+(football pitches, playgrounds), all from generator seeds 4·10^6 + k that nothing else uses
+(never TU1-TU4, HB1-HB4, FP or PG themselves).
+
+`--true-grid` flies each policy's actor on `mavca/TeleopGrid-v0` instead (the exact proximity
+grid in place of the encoder's, same worlds and trial seeds; `mavca.ppo.evaluate_grid`): the
+gap between the two is what perception costs.
 """
 
 from __future__ import annotations
@@ -24,9 +33,12 @@ from policy_check import fly  # benchmarks/policy_check.py, beside this script
 
 from mavca import paper
 from mavca.evaluation import load_policy
-from mavca.worlds import make_world
+from mavca.worlds import World, catalog, make_world, materials, scenes
+from mavca.worlds.scenarios import heldout_corridor
 
 FIRST_SEED = 10**6 + 10  # past the 10 corridors training once evaluated on (now 2·10^6 on)
+FRESH_SEED = 4 * 10**6  # the fresh scenes of the other groups
+GROUPS = ("train", "tu", "hb", "fp", "pg")
 _MODELS: dict = {}
 
 
@@ -42,19 +54,55 @@ class Ensemble:
         return np.mean(actions, axis=0), None
 
 
-def trial(args: tuple[str, int, float]) -> tuple[bool, float]:
+def held_out_world(group: str, k: int) -> World:
+    """The k-th held-out scene of a group (see the module docstring)."""
+    if group == "train":
+        return make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
+    seed = FRESH_SEED + k
+    if group == "tu":
+        return heldout_corridor(seed, f"tu-like {k}")
+    if group == "hb":
+        train = catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS
+        return scenes.corridor(seed, *train, f"hb-like {k}", style=scenes.BARRIERS)
+    if group == "fp":
+        return scenes.football_pitch(seed)
+    if group == "pg":
+        return scenes.playground(seed)
+    raise ValueError(f"unknown group {group!r}; valid: {GROUPS}")
+
+
+def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:
     """(success, x reached) of one noisy trial of a policy on held-out corridor k."""
     import torch as th
 
     th.set_num_threads(1)
-    path, k, v_d = args
+    path, group, k, v_d = args
     if path not in _MODELS:
         paths = path.split("+")
         models = [load_policy(p) for p in paths]
         _MODELS[path] = models[0] if len(models) == 1 else Ensemble(models)
-    world = make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
+    world = held_out_world(group, k)
     run = fly(world, "sac", _MODELS[path], v_d, seed=k)
     return bool(run["success"]), float(run["x"])
+
+
+def true_grid(paths: list[str], group: str, n_worlds: int, speeds: list[float]) -> None:
+    """Each policy's actor on the true grid of the same held-out scenes and trial seeds."""
+    from mavca.ppo import Agent, evaluate_grid
+
+    worlds = [held_out_world(group, k) for k in range(n_worlds)]
+    for path in paths:
+        agent = Agent()
+        agent.load_sac_actor(path)
+        for v_d in speeds:
+            t0 = time.time()
+            run = evaluate_grid(agent, worlds, v_d)
+            print(
+                f"{path} {group} true grid {v_d} m/s: SR {run['success_rate']:.2f} "
+                f"({round(run['success_rate'] * n_worlds)}/{n_worlds}), "
+                f"mean x reached {run['mean_x']:.0f} m, {time.time() - t0:.0f} s",
+                flush=True,
+            )
 
 
 def main() -> None:
@@ -63,17 +111,23 @@ def main() -> None:
     parser.add_argument("--worlds", type=int, default=30)
     parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--group", choices=GROUPS, default="train")
+    parser.add_argument("--true-grid", action="store_true", help="fly the actor on the true grid")
     args = parser.parse_args()
+    if args.true_grid:
+        true_grid(args.policies, args.group, args.worlds, args.speeds)
+        return
     with ProcessPoolExecutor(args.workers) as pool:
         for path in args.policies:
             for v_d in args.speeds:
                 t0 = time.time()
-                jobs = [(path, k, v_d) for k in range(args.worlds)]
+                jobs = [(path, args.group, k, v_d) for k in range(args.worlds)]
                 runs = list(pool.map(trial, jobs))
                 sr = np.mean([ok for ok, _ in runs])
                 x = np.mean([x for _, x in runs])
                 print(
-                    f"{path} {v_d} m/s: SR {sr:.2f} ({sum(ok for ok, _ in runs)}/{args.worlds}), "
+                    f"{path} {args.group} {v_d} m/s: SR {sr:.2f} "
+                    f"({sum(ok for ok, _ in runs)}/{args.worlds}), "
                     f"mean x reached {x:.0f} m, {time.time() - t0:.0f} s",
                     flush=True,
                 )

@@ -36,6 +36,7 @@ from mavca.atomic import atomic_path, write_atomic
 from mavca.gridenv import TeleopGridEnv, TeleopGridVecEnv
 from mavca.vecenv import held_out_worlds
 from mavca.worlds import World
+from mavca.worlds.scenarios import check_training_mix
 
 NET_ARCH = (256, 128, 64)  # the SAC heads of Fig. 2
 N_INPUTS = 9 * 16 + 12  # proximity grid + state
@@ -69,6 +70,9 @@ class PPOConfig:
     value_warmup: int = 20  # first updates train the critic only
     speeds: tuple[float, float] = (2.0, 3.5)  # v_d ~ U per episode: the evaluation's range
     refresh_every: int = 8  # episode starts per fresh corridor of the vector env's pool
+    scene_mix: dict | None = None  # training scene kinds -> shares (None: furnished corridors)
+    grid_noise: float = 0.0  # std of Gaussian noise on each cell's proximity (the encoder's error)
+    grid_dropout: float = 0.0  # chance a cell reads farther: proximity times U(0, 1) (a miss)
     eval_every: int = 25  # updates between held-out evaluations
     eval_worlds: int = 30  # held-out training-like corridors (the cpu profile's eval rule)
     eval_first_seed: int = 2_000_000
@@ -82,6 +86,12 @@ class PPOConfig:
         if not 0.5 <= self.speeds[0] <= self.speeds[1] <= 3.5:
             raise ValueError(f"speeds must be (low, high) within [0.5, 3.5] m/s, got {self.speeds}")
         self.speeds = tuple(float(v) for v in self.speeds)
+        check_training_mix(self.scene_mix)
+        if not (0 <= self.grid_noise < 1 and 0 <= self.grid_dropout <= 1):
+            raise ValueError(
+                f"grid_noise must be in [0, 1) and grid_dropout in [0, 1], "
+                f"got {self.grid_noise} and {self.grid_dropout}"
+            )
 
 
 def mlp(sizes: tuple[int, ...]) -> nn.Sequential:
@@ -120,6 +130,19 @@ def features(obs: dict[str, np.ndarray]) -> th.Tensor:
     """concat(flattened grid, state): what the SAC actor reads after the encoder."""
     grid = np.asarray(obs["grid"], np.float32).reshape(len(obs["state"]), -1)
     return th.as_tensor(np.concatenate([grid, np.asarray(obs["state"], np.float32)], axis=1))
+
+
+def perceive(x: th.Tensor, cfg: PPOConfig, gen: th.Generator) -> th.Tensor:
+    """The features as an imperfect encoder might give them: the grid part (first 144) with
+    Gaussian noise (grid_noise) and missed cells read farther (grid_dropout), clipped to
+    [0, 1]; the state is exact. Control trained on it learns not to trust one cell."""
+    if cfg.grid_noise == 0 and cfg.grid_dropout == 0:
+        return x
+    grid = x[:, : N_INPUTS - 12]
+    noisy = grid + cfg.grid_noise * th.randn(grid.shape, generator=gen)
+    missed = th.rand(grid.shape, generator=gen) < cfg.grid_dropout
+    noisy = th.where(missed, grid * th.rand(grid.shape, generator=gen), noisy)
+    return th.cat([noisy.clamp(0.0, 1.0), x[:, N_INPUTS - 12 :]], dim=1)
 
 
 # --- held-out evaluation on the true grid --------------------------------------------------
@@ -184,8 +207,12 @@ def train(cfg: PPOConfig, out: Path, init: str | Path | None = None, log=print) 
     write_atomic(out / "config.json", json.dumps(dataclasses.asdict(cfg), indent=1))
 
     venv = TeleopGridVecEnv(
-        cfg.num_envs, autoreset_mode=AutoresetMode.SAME_STEP, refresh_every=cfg.refresh_every
+        cfg.num_envs,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        refresh_every=cfg.refresh_every,
+        scene_mix=cfg.scene_mix,
     )
+    gen = th.Generator().manual_seed(int(rng.integers(2**31)))
     _set_speeds(venv, np.arange(cfg.num_envs), rng, *cfg.speeds)
     obs, _ = venv.reset(seed=int(rng.integers(2**31)))
     _set_speeds(venv, np.arange(cfg.num_envs), rng, *cfg.speeds)  # for each one's next episode
@@ -220,7 +247,7 @@ def train(cfg: PPOConfig, out: Path, init: str | Path | None = None, log=print) 
         buf_r, buf_done, buf_v = np.zeros((T, N)), np.zeros((T, N)), th.zeros(T, N)
         ended_returns, ended_lengths, ended_ok = [], [], []
         for t in range(T):
-            x = features(obs)
+            x = perceive(features(obs), cfg, gen)
             with th.no_grad():
                 d = agent.dist(x)
                 a = d.sample()
@@ -236,7 +263,9 @@ def train(cfg: PPOConfig, out: Path, init: str | Path | None = None, log=print) 
             if len(cut):  # a time limit is not a failure: bootstrap from the last state
                 last = {k: np.stack([infos["final_obs"][i][k] for i in cut]) for k in obs}
                 with th.no_grad():
-                    r[cut] += cfg.gamma * agent.value(features(last))[:, 0].numpy()
+                    r[cut] += (
+                        cfg.gamma * agent.value(perceive(features(last), cfg, gen))[:, 0].numpy()
+                    )
             buf_r[t], buf_done[t] = r, ended
             for i in np.flatnonzero(ended):
                 ended_returns.append(returns[i])
@@ -245,7 +274,7 @@ def train(cfg: PPOConfig, out: Path, init: str | Path | None = None, log=print) 
                 returns[i], lengths[i] = 0.0, 0
             _set_speeds(venv, np.flatnonzero(ended), rng, *cfg.speeds)
         with th.no_grad():
-            next_v = agent.value(features(obs))[:, 0].numpy()
+            next_v = agent.value(perceive(features(obs), cfg, gen))[:, 0].numpy()
         adv = _gae(buf_r, buf_done, buf_v.numpy(), next_v, cfg.gamma, cfg.gae_lambda)
         ret = adv + buf_v.numpy()
         stats = _update(

@@ -73,3 +73,30 @@ def test_training_runs_and_resumes(tmp_path):
     assert updates("progress.csv") == [0, 1, 2, 3] and updates("eval.csv") == [0, 2, 4]
     rows = list(csv.DictReader(open(tmp_path / "eval.csv")))
     assert all(0.0 <= float(r[f"sr_{v}"]) <= 1.0 for r in rows for v in (2.0, 3.0, 3.5))
+
+
+def test_perceive_spoils_only_the_grid():
+    x = th.rand(50, ppo.N_INPUTS)
+    gen = th.Generator().manual_seed(0)
+    assert ppo.perceive(x, ppo.PPOConfig(), gen) is x  # no noise: the true grid
+    noisy = ppo.perceive(x, ppo.PPOConfig(grid_noise=0.2, grid_dropout=0.3), gen)
+    grid = noisy[:, :-12]
+    assert grid.min() >= 0 and grid.max() <= 1 and not th.equal(grid, x[:, :-12])
+    assert th.equal(noisy[:, -12:], x[:, -12:])
+    with pytest.raises(ValueError, match="grid_noise"):
+        ppo.PPOConfig(grid_noise=-0.1)
+
+
+def test_training_world_mix():
+    from mavca.worlds import make_world
+    from mavca.worlds.scenarios import training_world
+
+    same = training_world(np.random.default_rng(5))
+    assert same.fingerprint() == make_world("train", rng=np.random.default_rng(5)).fingerprint()
+    rng = np.random.default_rng(1)
+    worlds = [training_world(rng, {"corridor": 0.5, "barriers": 0.5}) for _ in range(6)]
+    assert all(w.x_max == 180.0 for w in worlds)
+    with pytest.raises(ValueError, match="kinds"):
+        training_world(rng, {"forest": 1.0})
+    with pytest.raises(ValueError, match="sum to 1"):
+        training_world(rng, {"corridor": 0.5})
