@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,7 @@ FLIERS = ("perturbed", "policy")
 DEPTH_MAX = 20.0  # [m] proximity 1 - min(d, DEPTH_MAX) / DEPTH_MAX, as the cpu profile's encoder
 NEAR = 0.5  # a cell is near when its true proximity is at least this (depth <= 10 m)
 FALSE_FAR_RATIO = 1.5  # predicted depth >= this x the true depth: a false-far cell
-STEPS_PER_SCENE = 200  # steps flown in each scene (episodes of at most this many)
+STEPS_PER_SCENE = 300  # steps flown in each scene (episodes of at most this many)
 # The "perturbed" flier: the cpu profile's pretrain section (collect_depth_frames).
 APF_FRACTION = 0.7
 NOISE_STD = (0.2, 1.0)  # AR(1) jerk perturbation std range (action units), drawn per episode
@@ -57,7 +57,9 @@ NOISE_RHO = 0.9
 COLUMNS = (
     "flier", "group", "scenes", "frames", "cells", "near_cells", "thin_cells",
     "r2", "mse", "near_mae", "near_bias", "false_far", "thin_mae", "thin_false_far", "false_near",
+    "false_far_lo", "false_far_hi",
 )  # fmt: skip
+BOOTSTRAP_SAMPLES = 1000  # scene resamples of the false-far interval
 
 
 # --- Metrics ---------------------------------------------------------------------------------
@@ -132,6 +134,32 @@ def false_near_rate(
     return float(np.mean(ratio * depth_of(pred[mask]) <= depth_of(true[mask])))
 
 
+def near_false_far(pred: np.ndarray, true: np.ndarray) -> float:
+    """The false-far rate of the near cells of (N, rows, cols) grids."""
+    return false_far_rate(pred, true, near_cells(true))
+
+
+def scene_interval(
+    pred: np.ndarray,
+    true: np.ndarray,
+    scene: np.ndarray,
+    metric: Callable[[np.ndarray, np.ndarray], float] = near_false_far,
+    n_boot: int = BOOTSTRAP_SAMPLES,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """95 % interval of metric(pred, true) over the group's scenes: whole scenes (the frames
+    with the same `scene` label) are resampled with replacement, as frames of one scene are
+    not independent."""
+    frames = [np.flatnonzero(scene == s) for s in np.unique(scene)]
+    rng = np.random.default_rng(seed)
+    values = []
+    for _ in range(n_boot):
+        idx = np.concatenate([frames[k] for k in rng.integers(len(frames), size=len(frames))])
+        values.append(metric(pred[idx], true[idx]))
+    lo, hi = np.nanpercentile(values, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
 def grid_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """Every metric of predicted against true (N, rows, cols) proximity grids, with the counts
     of cells they stand on."""
@@ -201,6 +229,7 @@ def fly_scene(
     from mavca.baseline import APFCATF, tracking_action
     from mavca.envs import TeleopEnv
 
+    check_flier(flier)
     env = TeleopEnv(world=world, image_size=tuple(image_size), with_depth=True)
     apf = APFCATF()
     images, depths = [], []
@@ -242,7 +271,7 @@ def collect_group(
     """Frames of one group: n_scenes scenes, n_frames in all (split evenly, the first scenes
     taking the remainder), drawn uniformly from the steps flown in each scene. Returns images,
     true proximity grids ("true") and scene indices. Seeded by (seed, flier, scene seed), so a
-    scene's frames do not depend on how many scenes or groups are asked for."""
+    scene's flights do not depend on how many scenes or groups are asked for."""
     from mavca.pretrain import depth_targets
 
     first_scenes = np.arange(n_scenes) < n_frames % n_scenes
@@ -331,9 +360,11 @@ def benchmark(
                 seed=seed, steps_per_scene=steps_per_scene, model=model,
             )  # fmt: skip
             pred = predict_grids(encoder, data["image"])
+            lo, hi = scene_interval(pred, data["true"], data["scene"], seed=seed)
             rows.append(
                 {"flier": flier, "group": group, "scenes": n_scenes, "frames": len(pred)}
                 | grid_metrics(pred, data["true"])
+                | {"false_far_lo": lo, "false_far_hi": hi}
             )
             examples += _examples(data, pred, flier, group, n_examples)
     return pd.DataFrame(rows, columns=list(COLUMNS)), examples
@@ -374,7 +405,7 @@ TABLE_HEADERS = {
     "r2": "R²",
     "near_mae": "near MAE",
     "near_bias": "near bias",
-    "false_far": "false-far",
+    "false_far": "false-far [95 % over scenes]",
     "thin_cells": "thin cells",
     "thin_mae": "thin MAE",
     "thin_false_far": "thin false-far",
@@ -384,7 +415,10 @@ TABLE_HEADERS = {
 
 def markdown_table(table: pd.DataFrame) -> str:
     """The metrics as a markdown table (near cells as a share of all cells)."""
-    shown = table.assign(near_share=table["near_cells"] / table["cells"])[list(TABLE_HEADERS)]
+    bounds = table[["false_far", "false_far_lo", "false_far_hi"]].itertuples(index=False)
+    interval = [f"{v:.3f} [{lo:.3f}, {hi:.3f}]" for v, lo, hi in bounds]
+    shown = table.assign(near_share=table["near_cells"] / table["cells"], false_far=interval)
+    shown = shown[list(TABLE_HEADERS)]
     lines = [
         "| " + " | ".join(TABLE_HEADERS.values()) + " |",
         "|" + "---|" * len(TABLE_HEADERS),
@@ -405,9 +439,12 @@ def write_tables(table: pd.DataFrame, out_dir: str | Path, source: str) -> tuple
         table.to_csv(f, index=False, float_format="%.4f")
     note = (
         f"Perception benchmark of {source} (`python -m mavca.perception`). Near: true proximity "
-        f">= {NEAR} (depth <= {DEPTH_MAX * (1 - NEAR):g} m); false-far: predicted depth >= "
-        f"{FALSE_FAR_RATIO} x true, as a share of near cells; R² against each cell's mean over "
-        "the group's frames; MAE and bias in proximity units (x 20 m for depth).\n\n"
+        f">= {NEAR} (depth <= {DEPTH_MAX * (1 - NEAR):g} m). False-far: predicted depth >= "
+        f"{FALSE_FAR_RATIO} x the true one, a share of the near cells (in brackets: 95 % "
+        "interval, whole scenes resampled). False-near: predicted depth <= true / "
+        f"{FALSE_FAR_RATIO}, a share of the other cells. Thin: near cells between two deeper "
+        "neighbours. R² against each cell's mean over the group's frames; MAE and bias in "
+        "proximity units (x 20 m for depth).\n\n"
     )
     write_atomic(md_path, note + markdown_table(table))
     return csv_path, md_path
@@ -422,7 +459,8 @@ def figure(table: pd.DataFrame, examples: Sequence[dict[str, Any]]):  # noqa: AN
     per_key = max((sum((e["flier"], e["group"]) == k for e in examples) for k in keys), default=1)
     n_rows, n_cols = max(len(keys), 1), 3 * per_key
     fig = plt.figure(figsize=(max(2.0 * n_cols, 12.0), 2.4 + 1.2 * n_rows))
-    outer = fig.add_gridspec(2, 1, height_ratios=[2.4, 1.2 * n_rows], hspace=0.12)
+    top = 1.0 - 0.75 / (2.4 + 1.2 * n_rows)  # room for the two title lines [figure fraction]
+    outer = fig.add_gridspec(2, 1, height_ratios=[2.4, 1.2 * n_rows], hspace=0.12, top=top)
     _metric_bars(fig, outer[0].subgridspec(1, len(FIGURE_METRICS), wspace=0.3), table)
     frames = outer[1].subgridspec(n_rows, n_cols, wspace=0.05, hspace=0.3)
     for r, key in enumerate(keys):
@@ -434,9 +472,13 @@ def figure(table: pd.DataFrame, examples: Sequence[dict[str, Any]]):  # noqa: AN
                 ax.set_title(f"{key[1]}, {key[0]}: {name}" if p == 0 else name, fontsize=7)
     fig.suptitle(
         "Perception by scene group. Grids: proximity 1 - min(d, 20 m) / 20 m, black far, white "
-        "touching; red: false-far cells (near, predicted >= 1.5 x as deep)",
+        "touching; red: false-far cells (near, predicted >= 1.5 x as deep).\nExamples: the frame "
+        "with the most false-far cells, then typical frames (by number of near cells).",
         fontsize=9,
-        y=0.995,
+        x=0.01,
+        y=1.0 - 0.1 / (2.4 + 1.2 * n_rows),
+        ha="left",
+        va="top",
     )
     return fig
 
@@ -467,7 +509,11 @@ def _metric_bars(fig: Any, spec: Any, table: pd.DataFrame) -> None:
                         ax.text(xi, R2_FLOOR, f"{v:.1f}", rotation=90, fontsize=6, ha="center",
                                 va="bottom")  # fmt: skip
                 shown = np.maximum(shown, R2_FLOOR)
-            ax.bar(x, shown, width, label=flier)
+            errors = None
+            if column == "false_far":
+                mine = table[table["flier"] == flier].set_index("group").reindex(groups)
+                errors = [shown - mine["false_far_lo"], mine["false_far_hi"] - shown]
+            ax.bar(x, shown, width, yerr=errors, capsize=2, label=flier)
         if column == "r2":
             ax.set_ylim(R2_FLOOR, 1.0)
         ax.axhline(0.0, color="k", lw=0.6)
@@ -475,8 +521,8 @@ def _metric_bars(fig: Any, spec: Any, table: pd.DataFrame) -> None:
         ax.set_title(title, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(axis="y", alpha=0.3)
-        if j == len(FIGURE_METRICS) - 1:
-            ax.legend(fontsize=7, title="flier", title_fontsize=7)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper right", ncol=len(fliers), fontsize=8, title="flier")
 
 
 def _draw_example(ax: Any, example: dict[str, Any], panel: str) -> None:

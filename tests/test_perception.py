@@ -71,10 +71,19 @@ def test_thin_cells_are_near_cells_between_two_deeper_neighbours():
     assert perception.thin_cells(just).tolist() == [[False, True, False]]
 
 
+def test_scene_interval_resamples_whole_scenes():
+    true = np.full((4, 1, 1), 0.75)  # near cells at 5 m
+    pred = np.array([0.75, 0.75, 0.0, 0.0]).reshape(4, 1, 1)  # scene 1's frames: seen at 20 m
+    one_scene = perception.scene_interval(pred, true, np.zeros(4, int), n_boot=50)
+    assert one_scene == (0.5, 0.5)  # one scene: every resample is the whole group
+    lo, hi = perception.scene_interval(pred, true, np.array([0, 0, 1, 1]), n_boot=200)
+    assert (lo, hi) == (0.0, 1.0)  # two scenes, rates 0 and 1: both extremes drawn
+
+
 def test_grid_metrics_gives_every_metric_column_with_its_counts():
     true = np.array([[[0.0, 0.75, 0.0]], [[0.5, 0.5, 0.25]]])
     values = perception.grid_metrics(true, true)
-    assert tuple(values) == perception.COLUMNS[4:]
+    assert tuple(values) == perception.COLUMNS[4:-2]  # the interval is the benchmark's
     assert (values["cells"], values["near_cells"], values["thin_cells"]) == (6, 3, 1)
     assert values["r2"] == 1.0 and values["false_far"] == 0.0 and values["near_mae"] == 0.0
 
@@ -143,4 +152,5 @@ def test_the_command_writes_the_table_markdown_and_figure(tmp_path):
     assert np.allclose(csv.r2, table.r2, atol=1e-4)
     markdown = (out / "perception.md").read_text()
     assert "| perturbed | FP | 2 | 3 |" in markdown and "false-far" in markdown
+    assert ((csv.false_far_lo <= csv.false_far + 1e-4) | csv.false_far.isna()).all()
     assert fig.stat().st_size > 0
