@@ -18,7 +18,7 @@ corridors: held-out catalog and materials), "hb" (barrier corridors, TL catalog)
 (never TU1-TU4, HB1-HB4, FP or PG themselves).
 
 `--true-grid` flies each policy's actor on `mavca/TeleopGrid-v0` instead (the exact proximity
-grid in place of the encoder's, same worlds and trial seeds; `mavca.ppo.evaluate_grid`): the
+grid in place of the encoder's, same worlds and trial seeds; `mavca.heldout.fly_true_grid`): the
 gap between the two is what perception costs.
 """
 
@@ -88,15 +88,14 @@ def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:
 
 def true_grid(paths: list[str], group: str, n_worlds: int, speeds: list[float]) -> None:
     """Each policy's actor on the true grid of the same held-out scenes and trial seeds."""
-    from mavca.ppo import Agent, evaluate_grid
+    from mavca.heldout import fly_true_grid
 
     worlds = [held_out_world(group, k) for k in range(n_worlds)]
     for path in paths:
-        agent = Agent()
-        agent.load_sac_actor(path)
+        model = load_policy(path)
         for v_d in speeds:
             t0 = time.time()
-            run = evaluate_grid(agent, worlds, v_d)
+            run = fly_true_grid(model, worlds, v_d)
             print(
                 f"{path} {group} true grid {v_d} m/s: SR {run['success_rate']:.2f} "
                 f"({round(run['success_rate'] * n_worlds)}/{n_worlds}), "

@@ -20,7 +20,6 @@ from gymnasium.vector.utils import batch_space
 from mavca import paper, raycast
 from mavca.envs import TeleopEnv
 from mavca.worlds import World, check_world_scenario, make_world
-from mavca.worlds.scenarios import check_training_mix, training_world
 
 GRID = (9, 16)  # proximity grid (rows, cols): the cpu profile's depth-target grid
 DEPTH_MAX = 20.0  # depth at which proximity reaches 0 [m] (the cpu profile's depth_max)
@@ -163,10 +162,8 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
     `refresh_every` (default REFRESH_EVERY) episode starts the oldest corridor is replaced by a
     fresh one, generated inside the step that needs it (so measured steps/s include it): a
     corridor serves about `refresh_every` episodes in all, and episodes of N sub-envs lasting L
-    steps see a fresh corridor every refresh_every L / N vector steps. Training sets it low
-    (`mavca.ppo`: one fresh corridor every 8 episodes) so that it sees thousands of corridors.
-    `scene_mix` (kind -> share, `mavca.worlds.scenarios.training_world`) mixes barrier
-    corridors into the pool; None keeps it all furnished corridors. With a fixed world every
+    steps see a fresh corridor every refresh_every L / N vector steps (training over millions
+    of steps may set it low, e.g. 8, to see thousands of corridors). With a fixed world every
     sub-env flies it.
 
     Info: arrays over sub-envs of "collision", "deviation_exceeded", "step" and "v_d" (N, 3).
@@ -187,13 +184,11 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         rays: tuple[int, int] = RAY_IMAGE,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         refresh_every: int = REFRESH_EVERY,
-        scene_mix: dict[str, float] | None = None,
     ) -> None:
         for name, value in (("num_envs", num_envs), ("refresh_every", refresh_every)):
             if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         self.refresh_every = int(refresh_every)
-        self.scene_mix = check_training_mix(scene_mix)
         mode = AutoresetMode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP, got DISABLED")
@@ -307,7 +302,7 @@ class TeleopGridVecEnv(gym.vector.VectorEnv):
         return self._pool[self._next_slot]
 
     def _fresh_corridor(self) -> tuple:
-        world = training_world(self._pool_rng, self.scene_mix)
+        world = make_world("train", rng=self._pool_rng)
         return (world, *geometry(world))
 
     def _observations(self, index: np.ndarray | None = None) -> dict[str, np.ndarray]:

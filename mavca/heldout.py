@@ -1,6 +1,7 @@
 """The held-out evaluation during training: every `eval.freq` steps one deterministic
 episode per held-out training-like corridor (never TL1-TL4), logged, appended to eval.csv, and
-the best model so far kept as checkpoints/best_model.zip."""
+the best model so far kept as checkpoints/best_model.zip. `fly_true_grid` flies a student's
+actor on the exact depth grid instead of its encoder's."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -20,6 +22,7 @@ from mavca.checkpoints import save_atomic
 from mavca.policy import DepthEncoder
 from mavca.profiles import Profile
 from mavca.vecenv import encode_batch, held_out_worlds
+from mavca.worlds import World
 
 MAVCA_ENV = "mavca/Teleop-v0"
 EVAL_COLUMNS = ("step", "time", "success_rate", "collision_rate", "mean_steps", "mean_return")
@@ -49,6 +52,40 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
         "steps": steps,
         "return": ret,
         "collision": bool(info.get("collision", False)),
+    }
+
+
+def fly_true_grid(
+    model: SAC, worlds: list[World], v_d: float, first_trial_seed: int = 0
+) -> dict[str, float]:
+    """A student's actor on `mavca/TeleopGrid-v0` instead of through its encoder: the exact
+    proximity grid takes the place of the encoder's prediction (both are concat(grid, state)
+    to the actor), so the gap to the rendered flight is what perception costs. One noisy trial
+    per world (trial seed first_trial_seed + k), deterministic actions tanh(mu), all worlds
+    flown in lockstep: success rate and mean x reached."""
+    from mavca.gridenv import TeleopGridEnv
+
+    actor = model.policy.actor
+    envs = [TeleopGridEnv(world=w, v_d=v_d) for w in worlds]
+    obs = [e.reset(seed=first_trial_seed + k)[0] for k, e in enumerate(envs)]
+    live, ok = list(range(len(envs))), np.zeros(len(envs), bool)
+    while live:
+        grids = np.stack([obs[i]["grid"].reshape(-1) for i in live])
+        states = np.stack([obs[i]["state"] for i in live])
+        with th.no_grad():
+            x = th.as_tensor(np.concatenate([grids, states], axis=1))
+            actions = th.tanh(actor.mu(actor.latent_pi(x))).numpy()
+        still = []
+        for i, a in zip(live, actions, strict=True):
+            obs[i], _, terminated, truncated, info = envs[i].step(a)
+            if terminated or truncated:
+                ok[i] = bool(metrics.success(info))
+            else:
+                still.append(i)
+        live = still
+    return {
+        "success_rate": float(ok.mean()),
+        "mean_x": float(np.mean([e.state.p[0] for e in envs])),
     }
 
 

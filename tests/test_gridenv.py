@@ -317,3 +317,22 @@ def test_collider_broad_test_changes_no_answer(monkeypatch):
     monkeypatch.setattr(Collider, "_may_touch", lambda self, pts: True)
     exact = [collider.sweep(seg)[0] for seg in segments]
     assert fast == exact and 0 < sum(exact) < len(exact)
+
+
+def test_refresh_every_is_checked():
+    with pytest.raises(ValueError, match="refresh_every"):
+        TeleopGridVecEnv(2, refresh_every=0)
+
+
+def test_a_student_on_the_true_grid_flies_open_space_and_stops_at_a_wall():
+    """`heldout.fly_true_grid`: the shipped actor reads the exact grid in place of its encoder's."""
+    from mavca.evaluation import load_policy
+    from mavca.heldout import fly_true_grid
+
+    model = load_policy("data/models/cpu/policy.zip")
+    empty = make_world("empty")
+    wall = Primitive("box", (30.0, 0.0, 0.0), (0.2, 30.0, 30.0))  # the whole section, x = 30 m
+    walled = World("walled", (*empty.primitives, wall), empty.bounds, empty.x_max)
+    runs = fly_true_grid(model, [empty, walled], v_d=3.5)
+    assert runs["success_rate"] == 0.5
+    assert fly_true_grid(model, [walled], v_d=3.5)["mean_x"] < 30.0

@@ -12,7 +12,6 @@ generator; its seeds are drawn from [2^32, 2^63), disjoint from the evaluation s
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
 
 import numpy as np
 
@@ -60,38 +59,6 @@ def make_world(scenario: str, rng: np.random.Generator | None = None) -> World:
     rng = np.random.default_rng() if rng is None else rng
     seed = int(rng.integers(*TRAIN_SEED_RANGE))
     return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, "train")
-
-
-TRAINING_KINDS = ("corridor", "barriers")  # what a training scene may be (`training_world`)
-
-
-def check_training_mix(mix: Mapping[str, float] | None) -> dict[str, float] | None:
-    """mix (kind -> share, shares >= 0 summing to 1) or None, else a ValueError naming the kinds."""
-    if mix is None:
-        return None
-    if not isinstance(mix, Mapping) or not mix or set(mix) - set(TRAINING_KINDS):
-        raise ValueError(f"a training mix maps kinds {TRAINING_KINDS} to shares, got {mix!r}")
-    shares = np.array([float(v) for v in mix.values()])
-    if not (np.all(np.isfinite(shares)) and np.all(shares >= 0) and abs(shares.sum() - 1) < 1e-9):
-        raise ValueError(f"training mix shares must be >= 0 and sum to 1, got {dict(mix)}")
-    return {k: float(v) for k, v in mix.items()}
-
-
-def training_world(rng: np.random.Generator, mix: Mapping[str, float] | None = None) -> World:
-    """A fresh training scene drawn from rng: a furnished corridor (`make_world("train")`,
-    the same draw as before when mix is None), or one kind picked by the shares of mix:
-    "corridor", or "barriers" (a barrier corridor with the training catalog and materials,
-    like HB1-HB2 but never their layouts: the seed comes from the training range)."""
-    mix = check_training_mix(mix)
-    if mix is None:
-        return make_world("train", rng=rng)
-    kinds = list(mix)
-    kind = kinds[int(rng.choice(len(kinds), p=list(mix.values())))]
-    if kind == "corridor":
-        return make_world("train", rng=rng)
-    seed = int(rng.integers(*TRAIN_SEED_RANGE))
-    train = catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS
-    return scenes.corridor(seed, *train, "train", style=scenes.BARRIERS)
 
 
 def heldout_corridor(seed: int, name: str, style: scenes.CorridorStyle = scenes.FURNISHED) -> World:
