@@ -2,8 +2,9 @@
 
 Each `Renderer` owns one pybullet DIRECT client and draws with TinyRenderer (no GPU, no
 shadows). The scene is built from `World.primitives` only: every primitive becomes a small
-textured triangle mesh, merged into one body per material and `CHUNK_M` cell; bodies outside
-the view frustum are hidden before each frame (TinyRenderer itself transforms every triangle).
+textured triangle mesh, merged into one mesh per material and `CHUNK_M` cell, each mesh one
+link of a multibody (up to `MAX_BODY_SHAPES` a body); meshes outside the view frustum are
+hidden before each frame (TinyRenderer itself transforms every triangle).
 
 Why in-memory meshes, and how they are handed to pybullet (3.2.7):
 - GEOM_BOX maps a texture once onto each face whatever its size, so a 200 m wall and a 0.4 m
@@ -60,6 +61,7 @@ FACET_M = 0.25  # [m]
 MIN_FACETS, MAX_FACETS = 6, 24
 CHUNK_M = 10.0  # primitives are merged into bodies per material and 10 m x 10 m cell (culling)
 MAX_RETIRED_VERTICES = 500_000  # reset the client when removed worlds hold this many (~50 MB)
+MAX_BODY_SHAPES = 128  # pybullet's limit of visual shapes per multibody (it drops the rest)
 MAX_MESH_VERTICES, MAX_MESH_INDICES = 131_072, 524_288  # pybullet's limits per visual shape
 # Lambert light from behind, above and left of a MAV flying +x (unit vector towards the light):
 # tops, faces towards the camera, left- and right-facing sides get distinct shades.
@@ -304,7 +306,7 @@ def _orient_outward_shared(v: np.ndarray, n: np.ndarray, tris: np.ndarray) -> np
 
 
 class Chunk(NamedTuple):
-    """One body of the scene: a material, its vertices [start, stop) in the WorldMesh arrays,
+    """One mesh of the scene: a material, its vertices [start, stop) in the WorldMesh arrays,
     its triangles (indices from start) and the AABB of its primitives."""
 
     material: str
@@ -520,10 +522,10 @@ def boxes_in_frustum(
 class Renderer:
     """One pybullet DIRECT client holding one world; renders the MAV camera and figure views.
 
-    Primitives are merged into one textured mesh body per (material, CHUNK_M cell). TinyRenderer
-    transforms every triangle of every visible body, so before each frame the bodies whose
-    bounding box lies outside the view frustum are hidden (alpha 0, which TinyRenderer skips);
-    the image is the same, the cost falls with what the camera cannot see.
+    Primitives are merged into one textured mesh per (material, CHUNK_M cell), each a link of a
+    multibody. TinyRenderer transforms every triangle of every visible link, so before each
+    frame the links whose bounding box lies outside the view frustum are hidden (alpha 0, which
+    TinyRenderer skips); the image is the same, the cost falls with what the camera cannot see.
 
     >>> r = Renderer((36, 64)); r.load_world(world)
     >>> rgb, depth = r.render(position, rotation, depth=True)   # (36, 64, 3) uint8, (36, 64) m
@@ -555,7 +557,7 @@ class Renderer:
         self._clear_scene()
 
     def _clear_scene(self) -> None:
-        self._bodies: list[int] = []
+        self._bodies: list[tuple[int, int]] = []  # (body, link) of each chunk
         self._colors: list[list[float]] = []
         self._lo, self._hi = np.empty((0, 3)), np.empty((0, 3))
         self._shown = np.zeros(0, dtype=bool)
@@ -569,7 +571,7 @@ class Renderer:
             self._textures.clear()
             self._retired_vertices = 0
         else:
-            for body in self._bodies:
+            for body in {body for body, _ in self._bodies}:
                 self._p.removeBody(body)
         self._vertices = 0
         self._clear_scene()
@@ -582,17 +584,20 @@ class Renderer:
         self._remove_world()
         mesh = world_mesh(world.primitives, facet_width(self.image_size[1]))
         self._lists.load(mesh)
-        for chunk in mesh.chunks:
-            texture = self._texture(chunk.material)
-            color = [1.0, 1.0, 1.0, 1.0] if texture is not None else [*FALLBACK_RGB, 1.0]
-            shape = self._p.createVisualShape(
+        textures = [self._texture(chunk.material) for chunk in mesh.chunks]
+        self._colors = [
+            [1.0, 1.0, 1.0, 1.0] if t is not None else [*FALLBACK_RGB, 1.0] for t in textures
+        ]
+        shapes = [
+            self._p.createVisualShape(
                 pybullet.GEOM_MESH, rgbaColor=color, **self._lists.kwargs(chunk)
             )
-            body = self._p.createMultiBody(baseMass=0, baseVisualShapeIndex=shape)
+            for chunk, color in zip(mesh.chunks, self._colors, strict=True)
+        ]
+        self._bodies = self._create_bodies(shapes)
+        for (body, link), texture in zip(self._bodies, textures, strict=True):
             if texture is not None:
-                self._p.changeVisualShape(body, -1, textureUniqueId=texture)
-            self._bodies.append(body)
-            self._colors.append(color)
+                self._p.changeVisualShape(body, link, textureUniqueId=texture)
         self._vertices = len(mesh.verts)
         lo = [c.lo for c in mesh.chunks]
         hi = [c.hi for c in mesh.chunks]
@@ -601,6 +606,33 @@ class Renderer:
         self._shown = np.ones(len(self._bodies), dtype=bool)
         self._background = np.array(SKY_RGB if world.outdoor else INDOOR_BACKGROUND_RGB, np.uint8)
         self.world = world
+
+    def _create_bodies(self, shapes: list[int]) -> list[tuple[int, int]]:
+        """Multibodies holding the visual shapes, up to MAX_BODY_SHAPES each: the base, then
+        fixed links at the origin. The (body, link) of each shape, in order (link -1: base).
+
+        One body per shape cost ~0.14 ms of createMultiBody each (~20 ms a corridor); a link
+        costs a fraction of that, and TinyRenderer draws each link as it drew each body."""
+        parts = []
+        for first in range(0, len(shapes), MAX_BODY_SHAPES):
+            base, *links = shapes[first : first + MAX_BODY_SHAPES]
+            n = len(links)
+            body = self._p.createMultiBody(
+                baseMass=0,
+                baseVisualShapeIndex=base,
+                linkMasses=[0.0] * n,
+                linkCollisionShapeIndices=[-1] * n,
+                linkVisualShapeIndices=links,
+                linkPositions=[(0.0, 0.0, 0.0)] * n,
+                linkOrientations=[(0.0, 0.0, 0.0, 1.0)] * n,
+                linkInertialFramePositions=[(0.0, 0.0, 0.0)] * n,
+                linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)] * n,
+                linkParentIndices=[0] * n,
+                linkJointTypes=[pybullet.JOINT_FIXED] * n,
+                linkJointAxis=[(0.0, 0.0, 1.0)] * n,
+            )
+            parts += [(body, link) for link in range(-1, n)]
+        return parts
 
     def _texture(self, material: str) -> int | None:
         """The texture id of a material in this client, loaded on first use."""
@@ -650,7 +682,8 @@ class Renderer:
         show = boxes_in_frustum(self._lo, self._hi, planes)
         for i in np.flatnonzero(show != self._shown):
             rgba = self._colors[i][:3] + [1.0 if show[i] else 0.0]
-            self._p.changeVisualShape(self._bodies[i], -1, rgbaColor=rgba)
+            body, link = self._bodies[i]
+            self._p.changeVisualShape(body, link, rgbaColor=rgba)
         self._shown = show
 
     def _draw(

@@ -234,8 +234,8 @@ def test_culling_changes_nothing_in_the_image():
         culled = r.render([0.0, 0.0, 0.0], rot, depth=True)
         assert not r._shown.all()
         r._cull = lambda planes: None  # draw everything
-        for i, body in enumerate(r._bodies):
-            r._p.changeVisualShape(body, -1, rgbaColor=r._colors[i])
+        for i, (body, link) in enumerate(r._bodies):
+            r._p.changeVisualShape(body, link, rgbaColor=r._colors[i])
         full = r.render([0.0, 0.0, 0.0], rot, depth=True)
         np.testing.assert_array_equal(culled[0], full[0])
         np.testing.assert_array_equal(culled[1], full[1])
