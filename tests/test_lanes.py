@@ -10,8 +10,8 @@ from scipy import ndimage
 
 from mavca import metrics, paper
 from mavca.worlds import barriers, make_world, scenes
-from mavca.worlds.lanes import LANE_SPACING, free_lanes, lane_grid
-from mavca.worlds.primitives import Primitive, World
+from mavca.worlds.lanes import LANE_SPACING, LaneMap, blocked_by, free_lanes, lane_grid
+from mavca.worlds.primitives import STRUCTURE_LABELS, Primitive, World
 from mavca.worlds.probes import PROBES, probe_world
 
 CORRIDORS = ("TL1", "TL2", "TL3", "TL4", "TU1", "TU2", "TU3", "TU4")
@@ -64,6 +64,28 @@ def test_a_sphere_blocks_a_disk_and_a_rolled_box_its_true_shadow():
 def test_objects_beyond_x_max_block_nothing():
     _, _, free = free_lanes(_corridor_with(Primitive("box", (186.0, 0.0, 3.0), (1.0, 8.0, 5.0))))
     assert free.all()
+
+
+@pytest.mark.parametrize("name", ("TU3", "PG"))
+def test_lane_map_adds_all_at_once_what_blocked_by_gives_one_by_one(name):
+    """LaneMap.add measures rectangle and disk shadows in one go: the same lanes and first_x
+    as `blocked_by` primitive by primitive (TU3 and PG hold all three shadow kinds)."""
+    world = make_world(name)
+    prims = [p for p in world.primitives if p.label not in STRUCTURE_LABELS]
+    for part in (prims[:5], prims[: len(prims) // 3], prims):
+        lanes = LaneMap(world)
+        lanes.add(part)
+        blocked, first_x = np.zeros_like(lanes.blocked), np.full(lanes.blocked.shape, np.inf)
+        for prim in part:
+            lo, hi = prim.aabb()
+            hit = None if hi[0] < 0 or lo[0] > world.x_max else blocked_by(prim, lanes.ys, lanes.zs)
+            if hit is not None:
+                rows, cols, mask = hit
+                blocked[rows, cols] |= mask
+                window = first_x[rows, cols]
+                window[mask] = np.minimum(window[mask], max(0.0, float(lo[0])))
+        assert np.array_equal(lanes.blocked, blocked)
+        assert np.array_equal(lanes.first_x, first_x)
 
 
 @pytest.mark.parametrize("name", CORRIDORS + HARD_SUITE)

@@ -146,16 +146,46 @@ class LaneMap:
         self.first_x = np.full(self.blocked.shape, np.inf)  # where each lane is first blocked
 
     def add(self, prims: list[Primitive] | tuple[Primitive, ...]) -> None:
-        for prim in prims:
-            lo, hi = box = prim.aabb()
-            if hi[0] < 0.0 or lo[0] > self.x_max:
-                continue
-            hit = blocked_by(prim, self.ys, self.zs, self.radius, box)
+        """Block the lanes that these primitives block (rectangle and disk shadows measured
+        all at once, elementwise as `blocked_by` measures them; hull shadows one by one)."""
+        reaching = [p for p in prims if p.aabb()[1][0] >= 0.0 and p.aabb()[0][0] <= self.x_max]
+        kinds = [_shadow_kind(p) for p in reaching]
+        flat = [p for p, k in zip(reaching, kinds, strict=True) if k != "hull"]
+        if flat:
+            self._mark(flat, self._flat_masks(flat, [k for k in kinds if k != "hull"]))
+        for prim in (p for p, k in zip(reaching, kinds, strict=True) if k == "hull"):
+            hit = blocked_by(prim, self.ys, self.zs, self.radius)
             if hit is not None:
                 rows, cols, mask = hit
-                self.blocked[rows, cols] |= mask
-                window = self.first_x[rows, cols]
-                window[mask] = np.minimum(window[mask], max(0.0, float(lo[0])))
+                full = np.zeros((1, *self.blocked.shape), dtype=bool)
+                full[0, rows, cols] = mask
+                self._mark([prim], full)
+
+    def _flat_masks(self, prims: list[Primitive], kinds: list[str]) -> np.ndarray:
+        """(N, len(ys), len(zs)): the lanes each rectangle or disk shadow blocks, restricted to
+        the window `blocked_by` measures (lanes within radius of the bounding box)."""
+        lo = np.array([p.aabb()[0] for p in prims])[:, 1:, None, None]
+        hi = np.array([p.aabb()[1] for p in prims])[:, 1:, None, None]
+        r = self.radius
+        gy, gz = self.ys[None, :, None], self.zs[None, None, :]
+        window = (gy >= lo[:, 0] - r) & (gy <= hi[:, 0] + r) & (gz >= lo[:, 1] - r)
+        window &= gz <= hi[:, 1] + r
+        dy = np.maximum(np.maximum(lo[:, 0] - gy, gy - hi[:, 0]), 0.0)
+        dz = np.maximum(np.maximum(lo[:, 1] - gz, gz - hi[:, 1]), 0.0)
+        d = np.hypot(dy, dz)
+        disks = np.flatnonzero([k == "disk" for k in kinds])
+        if len(disks):
+            centre = np.array([prims[i].position[1:] for i in disks])[:, :, None, None]
+            radii = np.array([prims[i].size[0] for i in disks])[:, None, None]
+            d[disks] = np.hypot(gy - centre[:, 0], gz - centre[:, 1]) - radii
+        return window & (d <= r)
+
+    def _mark(self, prims: list[Primitive], masks: np.ndarray) -> None:
+        """Add (N, len(ys), len(zs)) masks of blocked lanes; first_x takes each primitive's
+        x where it starts (at least 0)."""
+        self.blocked |= masks.any(axis=0)
+        x0 = np.array([max(0.0, float(p.aabb()[0][0])) for p in prims])[:, None, None]
+        np.minimum(self.first_x, np.where(masks, x0, np.inf).min(axis=0), out=self.first_x)
 
     @property
     def free(self) -> np.ndarray:
