@@ -7,6 +7,7 @@ import math
 import matplotlib
 import numpy as np
 import pytest
+from scipy import ndimage
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -216,6 +217,40 @@ def test_corridor_leaves_a_2m_gap_at_every_x(name):
         for a, b in spans:
             widest, cursor = max(widest, a - cursor), max(cursor, b)
         assert max(widest, 8.0 - cursor) >= paper.PASSAGE_MIN, f"closed at x = {x:.1f}"
+
+
+def test_the_passage_check_agrees_with_labelling_the_grid():
+    """Layout._passable joins marked rectangles instead of labelling the free cells: for random
+    layouts and candidates, the answer of labelling the grid with the candidate added (after
+    the same shortcut: a candidate touching no blocked cell passes)."""
+
+    def labelled(layout, lo, hi):
+        si, sj = layout._cells(lo, hi)
+        ring = (slice(max(0, si.start - 1), si.stop + 1), slice(max(0, sj.start - 1), sj.stop + 1))
+        if not layout._blocked[ring].any():
+            return True
+        grid = layout._blocked.copy()
+        grid[si, sj] = True
+        labels, _ = ndimage.label(~grid)
+        first, last = labels[0][labels[0] > 0], labels[-1][labels[-1] > 0]
+        return bool(np.intersect1d(first, last).size)
+
+    rng = np.random.default_rng(0)
+    cuts = 0
+    for _ in range(20):
+        layout = scenes.Layout((0.0, 60.0), (-8.0, 8.0))
+        for _ in range(40):
+            c = rng.uniform([0.0, -8.0], [60.0, 8.0])
+            lo, hi = (
+                c - rng.uniform([0.1, 0.3], [2.0, 6.0]),
+                c + rng.uniform([0.1, 0.3], [2.0, 6.0]),
+            )
+            passable = labelled(layout, lo, hi)
+            assert layout._passable(lo, hi) == passable
+            cuts += not passable
+            if passable or rng.random() < 0.3:  # now and then a layout already cut in two
+                layout.add(scenes.Placed("box", *c, 0.0, 1.0, "wood", (), tuple(lo), tuple(hi)))
+    assert cuts > 50
 
 
 def test_corridor_shell_encloses_the_flight_volume():

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from mavca import paper
 from mavca.worlds import barriers, catalog, lanes, materials
@@ -261,6 +260,70 @@ class Placed:
         return cache[x_max]
 
 
+class _BlockedRegions:
+    """The blocked cells of a passage grid as 8-connected groups of the rectangles marked.
+
+    Free cells (4-connected) join the grid's first and last rows (along x) unless blocked cells
+    (8-connected) join its first and last columns (along y), and never both: on a rectangular
+    grid exactly one of the two crossings exists. The blocked cells are a union of marked
+    rectangles, and two rectangles are 8-connected when they overlap or touch, so the check is
+    a union-find over the rectangles instead of labelling the whole grid for every candidate.
+    """
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        self.rects: list[tuple[int, int, int, int]] = []  # i0, i1, j0, j1 (cell slices)
+        self.parent: list[int] = []
+        self.sides: list[tuple[bool, bool]] = []  # of a root: (touches column 0, the last one)
+        self.spans = False  # some group joins the first and the last column
+
+    def _rect(self, cells: tuple[slice, slice]) -> tuple[int, int, int, int] | None:
+        (i0, i1, _), (j0, j1, _) = (c.indices(n) for c, n in zip(cells, self.shape, strict=True))
+        return (i0, i1, j0, j1) if i0 < i1 and j0 < j1 else None
+
+    def _root(self, k: int) -> int:
+        while self.parent[k] != k:
+            self.parent[k] = self.parent[self.parent[k]]
+            k = self.parent[k]
+        return k
+
+    def _touching(self, rect: tuple[int, int, int, int]) -> set[int]:
+        """Roots of the groups with a rectangle overlapping or 8-adjacent to rect."""
+        i0, i1, j0, j1 = rect
+        return {
+            self._root(k)
+            for k, (a0, a1, b0, b1) in enumerate(self.rects)
+            if a0 <= i1 and i0 <= a1 and b0 <= j1 and j0 <= b1
+        }
+
+    def _sides_with(self, rect: tuple[int, int, int, int], roots: set[int]) -> tuple[bool, bool]:
+        low = rect[2] == 0 or any(self.sides[r][0] for r in roots)
+        high = rect[3] == self.shape[1] or any(self.sides[r][1] for r in roots)
+        return low, high
+
+    def add(self, cells: tuple[slice, slice]) -> None:
+        """Mark a rectangle of cells blocked."""
+        rect = self._rect(cells)
+        if rect is None:
+            return
+        roots = self._touching(rect)
+        k = len(self.rects)
+        self.rects.append(rect)
+        self.parent.append(k)
+        self.sides.append(self._sides_with(rect, roots))
+        for r in roots:
+            self.parent[r] = k
+        self.spans = self.spans or all(self.sides[k])
+
+    def would_span(self, cells: tuple[slice, slice]) -> bool:
+        """Whether, with this rectangle also blocked, blocked cells join the first and the last
+        column (free cells then no longer join the first and the last row)."""
+        rect = self._rect(cells)
+        if self.spans or rect is None:
+            return self.spans
+        return all(self._sides_with(rect, self._touching(rect)))
+
+
 class Layout:
     """Objects placed so far in a rectangular region, with the placement rules of the scenes.
 
@@ -287,9 +350,10 @@ class Layout:
             nx = math.ceil((x_range[1] + pad - self._x0) / PASSAGE_GRID)
             ny = math.ceil((y_range[1] - y_range[0]) / PASSAGE_GRID)
             self._blocked = np.zeros((nx, ny), dtype=bool)
+            self._blocks = _BlockedRegions((nx, ny))
             x_all = (self._x0, self._x0 + nx * PASSAGE_GRID)
             for y_side in y_range:  # the sides (walls, fences) keep the path off them too
-                self._mark(self._blocked, (x_all[0], y_side), (x_all[1], y_side))
+                self._mark((x_all[0], y_side), (x_all[1], y_side))
 
     def fits(self, lo: np.ndarray, hi: np.ndarray) -> bool:
         """Inside the region, clear of every object, and the scene stays passable."""
@@ -320,8 +384,10 @@ class Layout:
         j1 = min(ny, math.floor((hi[1] + m - self._y0) / g - 0.5) + 1)
         return slice(i0, i1), slice(j0, j1)
 
-    def _mark(self, grid: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> None:
-        grid[self._cells(lo, hi)] = True
+    def _mark(self, lo: Sequence[float], hi: Sequence[float]) -> None:
+        cells = self._cells(lo, hi)
+        self._blocked[cells] = True
+        self._blocks.add(cells)
 
     def _passable(self, lo: np.ndarray, hi: np.ndarray) -> bool:
         """With the candidate added, free cells still connect the first and the last column."""
@@ -329,16 +395,12 @@ class Layout:
         ring = (slice(max(0, si.start - 1), si.stop + 1), slice(max(0, sj.start - 1), sj.stop + 1))
         if not self._blocked[ring].any():
             return True  # an obstacle touching no other cannot cut the free space in two
-        grid = self._blocked.copy()
-        grid[si, sj] = True
-        labels, _ = ndimage.label(~grid)
-        first, last = labels[0][labels[0] > 0], labels[-1][labels[-1] > 0]
-        return bool(np.intersect1d(first, last).size)
+        return not self._blocks.would_span((si, sj))
 
     def add(self, item: Placed) -> None:
         self.items.append(item)
         if self.passage is not None:
-            self._mark(self._blocked, item.lo, item.hi)
+            self._mark(item.lo, item.hi)
 
     def reserve(self, x0: float, x1: float) -> None:
         """Keep objects out of x0 <= x <= x1 (around a barrier, which the 2-D passage grid
