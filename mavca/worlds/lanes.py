@@ -150,42 +150,46 @@ class LaneMap:
         all at once, elementwise as `blocked_by` measures them; hull shadows one by one)."""
         reaching = [p for p in prims if p.aabb()[1][0] >= 0.0 and p.aabb()[0][0] <= self.x_max]
         kinds = [_shadow_kind(p) for p in reaching]
-        flat = [p for p, k in zip(reaching, kinds, strict=True) if k != "hull"]
+        flat = [(p, k) for p, k in zip(reaching, kinds, strict=True) if k != "hull"]
         if flat:
-            self._mark(flat, self._flat_masks(flat, [k for k in kinds if k != "hull"]))
+            self._mark([p for p, _ in flat], *self._flat_hits(*zip(*flat, strict=True)))
         for prim in (p for p, k in zip(reaching, kinds, strict=True) if k == "hull"):
             hit = blocked_by(prim, self.ys, self.zs, self.radius)
             if hit is not None:
                 rows, cols, mask = hit
-                full = np.zeros((1, *self.blocked.shape), dtype=bool)
-                full[0, rows, cols] = mask
-                self._mark([prim], full)
+                iy, iz = np.nonzero(mask)
+                self._mark([prim], np.zeros(len(iy), dtype=int), iy + rows.start, iz + cols.start)
 
-    def _flat_masks(self, prims: list[Primitive], kinds: list[str]) -> np.ndarray:
-        """(N, len(ys), len(zs)): the lanes each rectangle or disk shadow blocks, restricted to
-        the window `blocked_by` measures (lanes within radius of the bounding box)."""
-        lo = np.array([p.aabb()[0] for p in prims])[:, 1:, None, None]
-        hi = np.array([p.aabb()[1] for p in prims])[:, 1:, None, None]
-        r = self.radius
-        gy, gz = self.ys[None, :, None], self.zs[None, None, :]
-        window = (gy >= lo[:, 0] - r) & (gy <= hi[:, 0] + r) & (gz >= lo[:, 1] - r)
-        window &= gz <= hi[:, 1] + r
-        dy = np.maximum(np.maximum(lo[:, 0] - gy, gy - hi[:, 0]), 0.0)
-        dz = np.maximum(np.maximum(lo[:, 1] - gz, gz - hi[:, 1]), 0.0)
-        d = np.hypot(dy, dz)
-        disks = np.flatnonzero([k == "disk" for k in kinds])
-        if len(disks):
-            centre = np.array([prims[i].position[1:] for i in disks])[:, :, None, None]
-            radii = np.array([prims[i].size[0] for i in disks])[:, None, None]
-            d[disks] = np.hypot(gy - centre[:, 0], gz - centre[:, 1]) - radii
-        return window & (d <= r)
+    def _flat_hits(
+        self, prims: tuple[Primitive, ...], kinds: tuple[str, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(primitive, y, z) indices of the lanes that rectangle and disk shadows block: the
+        distance of `blocked_by`, taken only in its window (lanes within radius of the
+        bounding box), where y and z parts meet."""
+        lo = np.array([p.aabb()[0] for p in prims])
+        hi = np.array([p.aabb()[1] for p in prims])
+        r, gy, gz = self.radius, self.ys[None, :], self.zs[None, :]
+        y0, y1, z0, z1 = lo[:, 1:2], hi[:, 1:2], lo[:, 2:3], hi[:, 2:3]
+        in_y, in_z = (gy >= y0 - r) & (gy <= y1 + r), (gz >= z0 - r) & (gz <= z1 + r)
+        n, iy, iz = np.nonzero(in_y[:, :, None] & in_z[:, None, :])
+        dy = np.maximum(np.maximum(y0 - gy, gy - y1), 0.0)
+        dz = np.maximum(np.maximum(z0 - gz, gz - z1), 0.0)
+        d = np.hypot(dy[n, iy], dz[n, iz])
+        disk = np.array([k == "disk" for k in kinds])[n]
+        if disk.any():
+            centre = np.array([p.position[1:] for p in prims])
+            radii = np.array([p.size[0] for p in prims])
+            m, my, mz = n[disk], iy[disk], iz[disk]
+            d[disk] = np.hypot(gy[0, my] - centre[m, 0], gz[0, mz] - centre[m, 1]) - radii[m]
+        hit = d <= r
+        return n[hit], iy[hit], iz[hit]
 
-    def _mark(self, prims: list[Primitive], masks: np.ndarray) -> None:
-        """Add (N, len(ys), len(zs)) masks of blocked lanes; first_x takes each primitive's
-        x where it starts (at least 0)."""
-        self.blocked |= masks.any(axis=0)
-        x0 = np.array([max(0.0, float(p.aabb()[0][0])) for p in prims])[:, None, None]
-        np.minimum(self.first_x, np.where(masks, x0, np.inf).min(axis=0), out=self.first_x)
+    def _mark(self, prims: list[Primitive], n: np.ndarray, iy: np.ndarray, iz: np.ndarray) -> None:
+        """Block lanes (iy, iz), each by primitive n; first_x takes the x where the primitive
+        starts (at least 0)."""
+        self.blocked[iy, iz] = True
+        x0 = np.array([max(0.0, float(p.aabb()[0][0])) for p in prims])
+        np.minimum.at(self.first_x, (iy, iz), x0[n])
 
     @property
     def free(self) -> np.ndarray:
