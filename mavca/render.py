@@ -559,6 +559,8 @@ class Renderer:
     def _clear_scene(self) -> None:
         self._bodies: list[tuple[int, int]] = []  # (body, link) of each chunk
         self._colors: list[list[float]] = []
+        self._link_textures: list[int | None] = []  # texture id of each link (None: flat colour)
+        self._untextured = np.zeros(0, dtype=bool)  # links whose texture is still to be set
         self._lo, self._hi = np.empty((0, 3)), np.empty((0, 3))
         self._shown = np.zeros(0, dtype=bool)
         self._background = np.array(INDOOR_BACKGROUND_RGB, dtype=np.uint8)
@@ -595,9 +597,8 @@ class Renderer:
             for chunk, color in zip(mesh.chunks, self._colors, strict=True)
         ]
         self._bodies = self._create_bodies(shapes)
-        for (body, link), texture in zip(self._bodies, textures, strict=True):
-            if texture is not None:
-                self._p.changeVisualShape(body, link, textureUniqueId=texture)
+        self._link_textures = textures
+        self._untextured = np.array([t is not None for t in textures], dtype=bool)
         self._vertices = len(mesh.verts)
         lo = [c.lo for c in mesh.chunks]
         hi = [c.hi for c in mesh.chunks]
@@ -678,8 +679,19 @@ class Renderer:
         return self._draw(size, view, projection)[0]
 
     def _cull(self, planes: tuple[np.ndarray, np.ndarray]) -> None:
-        """Show the bodies that may be in the frustum, hide the others (only the changes)."""
-        show = boxes_in_frustum(self._lo, self._hi, planes)
+        """Show the links that may be in the frustum, hide the others."""
+        self._show(boxes_in_frustum(self._lo, self._hi, planes))
+
+    def _show(self, show: np.ndarray) -> None:
+        """Make the links where `show` is True visible and the others not (only the changes).
+
+        A link gets its texture the first time it is shown: pybullet copies the whole texture
+        into each link (~0.1 ms), and of a training corridor's ~150 links about a third is in
+        view at the start and many are never seen before the episode ends."""
+        for i in np.flatnonzero(show & self._untextured):
+            body, link = self._bodies[i]
+            self._p.changeVisualShape(body, link, textureUniqueId=self._link_textures[i])
+        self._untextured &= ~show
         for i in np.flatnonzero(show != self._shown):
             rgba = self._colors[i][:3] + [1.0 if show[i] else 0.0]
             body, link = self._bodies[i]

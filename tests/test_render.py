@@ -233,15 +233,33 @@ def test_culling_changes_nothing_in_the_image():
         rot = rpy_to_matrix(0.0, 0.1, yaw)
         culled = r.render([0.0, 0.0, 0.0], rot, depth=True)
         assert not r._shown.all()
-        r._cull = lambda planes: None  # draw everything
-        for i, (body, link) in enumerate(r._bodies):
-            r._p.changeVisualShape(body, link, rgbaColor=r._colors[i])
+        r._show(np.ones(len(r._bodies), dtype=bool))  # draw everything, textured
+        r._cull = lambda planes: None
         full = r.render([0.0, 0.0, 0.0], rot, depth=True)
         np.testing.assert_array_equal(culled[0], full[0])
         np.testing.assert_array_equal(culled[1], full[1])
         del r._cull
-        r._shown = np.ones(len(r._bodies), dtype=bool)
     r.close()
+
+
+def test_links_first_seen_later_are_textured_as_those_seen_at_once():
+    """Textures are set when a link first comes into view: looking one way, then turning,
+    gives the frames of a renderer that looked the second way at once."""
+    world = _random_world(np.random.default_rng(3))
+    ahead, behind = rpy_to_matrix(0.0, 0.1, 0.0), rpy_to_matrix(0.0, 0.1, math.pi)
+    turning, direct = Renderer((36, 64)), Renderer((36, 64))
+    turning.load_world(world)
+    direct.load_world(world)
+    turning.render([-25.0, 0.0, 0.0], ahead)
+    assert turning._untextured.any()  # links behind the camera are still untextured
+    for a, b in zip(
+        turning.render([0.0, 0.0, 0.0], behind, depth=True),
+        direct.render([0.0, 0.0, 0.0], behind, depth=True),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    turning.close()
+    direct.close()
 
 
 def _random_world(rng: np.random.Generator, n: int = 300) -> World:
