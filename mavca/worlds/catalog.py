@@ -583,8 +583,8 @@ def build_object(
         prims.append(
             Primitive(
                 p.kind,
-                tuple(float(c) for c in centre),
-                tuple(float(v) for v in p.size),
+                tuple(centre.tolist()),
+                tuple(map(float, p.size)),
                 rpy,
                 p.material or material,
                 type_name,
