@@ -59,7 +59,7 @@ TEXTURE_TILE_M = 5.0  # one texture repeat covers 5 m: materials are drawn for a
 # smaller images (their pixels are coarser, and render cost grows with triangles), within bounds.
 FACET_M = 0.25  # [m]
 MIN_FACETS, MAX_FACETS = 6, 24
-CHUNK_M = 10.0  # primitives are merged into bodies per material and 10 m x 10 m cell (culling)
+CHUNK_M = 10.0  # primitives are merged into meshes per material and 10 m x 10 m cell (culling)
 MAX_RETIRED_VERTICES = 500_000  # reset the client when removed worlds hold this many (~50 MB)
 MAX_BODY_SHAPES = 128  # pybullet's limit of visual shapes per multibody (it drops the rest)
 MAX_MESH_VERTICES, MAX_MESH_INDICES = 131_072, 524_288  # pybullet's limits per visual shape
