@@ -3,6 +3,8 @@
     python -m mavca.evaluation --policy data/models/cpu/policy.zip --scenarios TL1 FP \\
         --speeds 2.0 3.5 --trials 10 --workers 2 --out-root runs/eval
     python -m mavca.evaluation --method apf --scenarios PG --speeds 3.5 --trials 1
+    python -m mavca.evaluation --method apf_est --policy data/models/cpu/policy.zip \\
+        --scenarios TL1 --speeds 2.0 --trials 3     # APF-CATF on the policy's estimated depth
 
 It calls `mavca.evaluation.run_grid`, the code path of the pipeline's evaluate stage, so the
 rows it writes (`<out-root>/<method>_<scenario>_v<speed>.csv`, trajectories beside them) are
@@ -34,7 +36,11 @@ def parser() -> argparse.ArgumentParser:
         epilog="example: python -m mavca.evaluation --method apf --scenarios PG --speeds 3.5 "
         "--trials 1",
     )
-    p.add_argument("--policy", help="a saved SB3 policy (.zip); implies --method sac")
+    p.add_argument(
+        "--policy",
+        help="a saved SB3 policy (.zip): method sac flies it, apf_est uses its depth encoder "
+        "(default method: sac)",
+    )
     p.add_argument(
         "--method", default=None, help=f"{' or '.join(METHODS)} (default: sac with --policy)"
     )
@@ -77,10 +83,10 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     args = parser().parse_args(argv)
     method = evaluation.check_method(args.method or "sac")
-    if method == "sac" and not args.policy:
-        raise ValueError("give --policy PATH (method sac) or --method apf")
+    if method in evaluation.POLICY_METHODS and not args.policy:
+        raise ValueError(f"give --policy PATH (method {method}) or --method apf")
     if method == "apf" and args.policy:
-        raise ValueError("--policy is for method sac; --method apf needs none")
+        raise ValueError("--policy is for methods sac and apf_est; --method apf needs none")
     scenarios = [evaluation.check_scenario(s) for s in args.scenarios]
     speeds = [_speed(v) for v in args.speeds]
     for name in ("trials", "workers"):

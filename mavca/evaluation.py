@@ -43,7 +43,8 @@ import pandas as pd
 from mavca import metrics, paper, stopping
 from mavca.atomic import atomic_open, atomic_path, savez_atomic, write_atomic
 
-METHODS = ("apf", "sac")
+METHODS = ("apf", "sac", "apf_est")  # APF-CATF on true depth; the policy; APF-CATF on its encoder
+POLICY_METHODS = ("sac", "apf_est")  # need a saved policy: its actor, or its frozen encoder
 BACKENDS = ("process", "ray")  # how trials run: worker processes here, or Ray tasks
 DEFAULT_OUT_DIR = Path(__file__).resolve().parents[1] / "data" / "results"
 COLUMNS = (
@@ -99,6 +100,7 @@ def evaluation_scenarios() -> tuple[str, ...]:
 
 
 def check_method(method: str) -> str:
+    """A method of `METHODS`, or ValueError naming them."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {METHODS}")
     return method
@@ -349,7 +351,7 @@ def _results_lock(out: Path):
 
 # --- One trial -----------------------------------------------------------------------------
 def make_env(method: str, scenario: str, v_d: float, image_size: tuple[int, int]):
-    """The evaluation env: eval noise on, depth only for APF-CATF."""
+    """The evaluation env: eval noise on, depth only for APF-CATF on true depth ("apf")."""
     import gymnasium as gym
 
     import mavca  # noqa: F401  (registers the env)
@@ -398,7 +400,8 @@ def policy_image_size(model) -> tuple[int, int]:
 def fly_trial(env, controller, seed: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Fly one trial to its end; returns (summary fields, trajectory arrays).
 
-    `controller` is an `APFCATF` or an SB3 model (deterministic actions).
+    `controller` is an `APFCATF` (or anything with its `act`, `reset` and `last`, such as
+    `apf_est.EstimatedDepthAPF`) or an SB3 model (deterministic actions).
     """
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -472,6 +475,10 @@ def _env_and_controller(spec: TrialSpec):
             controller = APFCATF()
         else:
             controller = _IN_PROCESS_MODEL or load_policy(spec.policy_path)
+        if spec.method == "apf_est":
+            from mavca.apf_est import EstimatedDepthAPF
+
+            controller = EstimatedDepthAPF.from_policy(controller)
         _CACHE.update(key=key, env=env, controller=controller)
     return _CACHE["env"], _CACHE["controller"]
 
@@ -547,8 +554,10 @@ def run_trials(
 ) -> pd.DataFrame:
     """N noisy trials of one (method, scenario, v_d); one row per trial (see COLUMNS).
 
-    method: "apf" (APF-CATF, depth env) or "sac" (`policy`: a saved SB3 model's path, or the
-    model; its image size is used unless `image_size` is given, which must then match).
+    method: "apf" (APF-CATF, depth env), "sac" (`policy`: a saved SB3 model's path, or the
+    model; its image size is used unless `image_size` is given, which must then match) or
+    "apf_est" (APF-CATF on the depth `policy`'s frozen encoder estimates from the RGB frame,
+    at the policy's image size: `mavca.apf_est`).
     label: the name of the method in the results (and their file names), e.g. "sac_cpu" to
     keep two policies apart; default `method`.
     Seeds already in the CSV are not flown again. See `run_grid` for the last three.
@@ -610,19 +619,28 @@ def run_grid(
     out.mkdir(parents=True, exist_ok=True)
 
     model, policy_path = None, None
-    if "sac" in methods:
+    needs_policy = [m for m in methods if m in POLICY_METHODS]
+    if needs_policy:
         if policy is None:
-            raise ValueError('method "sac" needs policy= (a saved SB3 model path, or the model)')
+            raise ValueError(
+                f"method {needs_policy[0]!r} needs policy= (a saved SB3 model path, or the model)"
+            )
         model = load_policy(policy)
         size = policy_image_size(model)
         if image_size is not None and tuple(image_size) != size:
             raise ValueError(f"image_size {tuple(image_size)} does not match the policy's {size}")
         policy_path = str(policy) if isinstance(policy, str | os.PathLike) else None
-    sizes = {"apf": tuple(image_size) if image_size is not None else paper.IMAGE_SIZE}
-    if model is not None:
-        sizes["sac"] = size
+        if "apf_est" in methods:
+            from mavca.apf_est import policy_encoder
 
-    policy_id = {"sac": policy_fingerprint(model)} if model is not None else {}
+            policy_encoder(model)  # an end-to-end image policy fails here, not in a worker
+    sizes = {"apf": tuple(image_size) if image_size is not None else paper.IMAGE_SIZE}
+    policy_id = {}
+    if model is not None:
+        # apf_est's rows depend on the encoder: its config carries the policy's digest too
+        digest = policy_fingerprint(model)
+        sizes.update(sac=size, apf_est=size)
+        policy_id.update(sac=digest, apf_est=digest)
     if model is not None and policy_path is None and (workers > 1 or backend == "ray"):
         # named by the weights: two runs at once write the same file, atomically
         policy_path = str(out / f".policy_for_workers_{policy_id['sac']}.zip")
@@ -691,7 +709,7 @@ def _plan(
             table = _flown(out, (name, scenario, v_d), config, save_trajectories)
             done[(name, scenario, v_d)] = table
             flown = set(table.seed.astype(int))
-            path = policy_path if method == "sac" else None
+            path = policy_path if method in POLICY_METHODS else None
             for k in range(int(n_trials)):
                 if seed + k not in flown:
                     specs.append(

@@ -48,8 +48,9 @@ def test_help_names_every_option():
     [
         (["--method", "apf", "--scenarios", "XX"], "'TL1', 'TL2'"),
         (["--method", "apf", "--speeds", "fast"], "positive numbers"),
-        (["--method", "pid"], "'apf', 'sac'"),
+        (["--method", "pid"], "'apf', 'sac', 'apf_est'"),
         (["--scenarios", "PG"], "--policy PATH"),
+        (["--method", "apf_est"], "--policy PATH (method apf_est)"),
         (["--method", "apf", "--trials", "0"], "--trials must be an integer >= 1"),
         (["--method", "apf", "--seed", "-1"], "--seed must be an integer >= 0"),
     ],
