@@ -1,8 +1,9 @@
 """Table I, regenerated from the per-trial results, beside the paper's.
 
 `table1` puts a `metrics.summarize` frame in Table I's shape (rows: speed, scenario; columns:
-method x metric); `to_markdown` / `to_latex` mark the better SR and S-DOD per row as the paper
-does (both on a tie; ACE is not marked). `bootstrap_sr` adds 95 % confidence intervals.
+method x metric, in `METHOD_NAMES` order: APF-CATF, Ours, then APF-CATF on estimated depth,
+beyond the paper); `to_markdown` / `to_latex` mark the best SR and S-DOD per row as the paper
+does (all on a tie; ACE is not marked). `bootstrap_sr` adds 95 % confidence intervals.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from mavca.worlds import SCENARIOS
 from mavca.worlds.scenarios import HARD_SUITE
 
 PAPER_TABLE = Path(__file__).resolve().parents[1] / "data" / "paper" / "table1.csv"
-METHOD_NAMES = {"apf": "APF-CATF", "sac": "Ours"}
+# Table I's columns, in this order
+METHOD_NAMES = {"apf": "APF-CATF", "sac": "Ours", "apf_est": "APF-CATF (est. depth)"}
 METRICS = ("SR", "S_DOD", "ACE")
 HIGHER_IS_BETTER = ("SR", "S_DOD")
 

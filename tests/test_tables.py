@@ -49,3 +49,28 @@ def test_bootstrap_interval_is_degenerate_for_certain_outcomes_and_brackets_sr()
     assert ci.loc["mean", "SR"] == pytest.approx(0.75)
     assert 0.5 < ci.loc["mean", "lo"] < 0.75 < ci.loc["mean", "hi"] <= 1.0
     assert np.isclose(ci.loc["TL2", "hi"] - ci.loc["TL2", "lo"], 0.6, atol=0.21)
+
+
+def test_three_methods_make_three_column_groups_and_bold_the_best_of_three():
+    rows = [
+        ("apf", 2.0, "TL1", 0.6, 0.20, 1.0),
+        ("sac", 2.0, "TL1", 0.4, 0.30, 2.0),
+        ("apf_est", 2.0, "TL1", 0.6, 0.10, 3.0),
+        ("apf", 2.0, "FP", 0.2, 0.05, 1.0),
+        ("sac", 2.0, "FP", 0.1, 0.05, 1.0),
+        ("apf_est", 2.0, "FP", 0.3, 0.01, 1.0),
+    ]
+    summary = pd.DataFrame(rows, columns=["method", "v_d", "scenario", "SR", "S_DOD", "ACE"])
+    wide = tables.table1(summary)
+    assert list(wide.columns.get_level_values(0).unique()) == ["apf", "sac", "apf_est"]
+    md = tables.to_markdown(wide).splitlines()
+    assert md[0].endswith(
+        "| APF-CATF (est. depth) SR | APF-CATF (est. depth) S-DOD | APF-CATF (est. depth) ACE |"
+    )
+    # SR tie between APF-CATF on true and on estimated depth: both bold; S-DOD: Ours alone
+    tl1 = "| 2.0 | TL1 | **0.6** | 0.20 | 1.00 | 0.4 | **0.30** | 2.00 | **0.6** | 0.10 | 3.00 |"
+    fp = "| 2.0 | FP | 0.2 | **0.05** | 1.00 | 0.1 | **0.05** | 1.00 | **0.3** | 0.01 | 1.00 |"
+    assert tl1 in md and fp in md
+    tex = tables.to_latex(wide)
+    assert r"\multicolumn{3}{c}{APF-CATF (est. depth)}" in tex and "{lrrrrrrrrr}" in tex
+    assert r"\multicolumn{10}{c}{$v_{d,x} = 2.0$ m/s}" in tex
