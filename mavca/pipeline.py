@@ -317,19 +317,30 @@ def check_writable(profile: str, out_root: str | Path) -> None:
 
 
 def preflight(profile: str, stages: list[str], retrain: bool, out_root: str | Path) -> None:
-    """Fail before any trial is flown: the outputs must be writable, the policy present."""
+    """Fail before any trial is flown: the outputs must be writable, the policy present (with
+    a depth encoder, for method apf_est)."""
     where = paths(profile, out_root)
     check_writable(profile, out_root)
     trains = stage_parameters(profile, "01_train", retrain, out_root)["retrain"]
+    if "02_evaluate" in stages:
+        params = stage_parameters(profile, "02_evaluate", retrain, out_root)
+        extractor = load_profile(profile).policy.extractor
+        if "apf_est" in params.get("methods", ()) and extractor != "pretrained":
+            raise cli.CLIError(
+                f"profile {profile!r}: method 'apf_est' flies on the policy's frozen depth "
+                f"encoder, and extractor {extractor!r} has none (leave apf_est out of "
+                "pipeline.evaluate.methods)"
+            )
     if "02_evaluate" in stages and not (trains and "01_train" in stages):
         from mavca import models
+        from mavca.evaluation import POLICY_METHODS
 
-        params = stage_parameters(profile, "02_evaluate", retrain, out_root)
         policy = models.policy_path(where["models"])
-        if "sac" in params.get("methods", ()) and not policy.exists():
+        needs = [m for m in params.get("methods", ()) if m in POLICY_METHODS]
+        if needs and not policy.exists():
             raise cli.CLIError(
-                f"no policy at {_rel(policy)}: stage 02_evaluate needs one for method 'sac' "
-                "(run stage 01_train, or --retrain)"
+                f"no policy at {_rel(policy)}: stage 02_evaluate needs one for method "
+                f"'{needs[0]}' (run stage 01_train, or --retrain)"
             )
 
 

@@ -376,6 +376,10 @@ class PipelineArgs(_Section):
             from mavca.evaluation import BACKENDS
 
             _choice(self.evaluate["backend"], BACKENDS, "pipeline.evaluate.backend")
+        for method in self.evaluate.get("methods", ()):
+            from mavca.evaluation import METHODS
+
+            _choice(method, METHODS, "pipeline.evaluate.methods entry")
 
 
 @dataclass(frozen=True)

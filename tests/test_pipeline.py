@@ -52,6 +52,23 @@ def test_a_parameter_the_notebook_does_not_declare_is_an_error(monkeypatch):
         pipeline.stage_parameters("cpu", "02_evaluate")
 
 
+def test_apf_est_on_a_policy_without_a_depth_encoder_stops_before_any_stage(monkeypatch, tmp_path):
+    """The paper profile's ResNet-34 policy has no proximity grid for APF-CATF to fly on."""
+    import yaml
+
+    real = yaml.safe_load
+
+    def with_apf_est(text):
+        spec = real(text)
+        if spec.get("name") == "paper":
+            spec["pipeline"]["evaluate"]["methods"] = ["apf", "sac", "apf_est"]
+        return spec
+
+    monkeypatch.setattr(yaml, "safe_load", with_apf_est)
+    with pytest.raises(pipeline.cli.CLIError, match="'apf_est'.*'resnet34' has none"):
+        pipeline.preflight("paper", ["02_evaluate"], False, tmp_path)
+
+
 @pytest.mark.slow
 def test_smoke_pipeline_runs_end_to_end_then_skips(tmp_path):
     ran = pipeline.run("smoke", out_root=tmp_path)

@@ -81,6 +81,7 @@ def test_profile_key_errors():
         ({"eval": {"freq": 0}}, "eval.freq must be positive"),
         ({"memory_fraction": 1.5}, r"memory_fraction must be in \(0, 1\]"),
         ({"pipeline": {"tabels": {}}}, r"unknown keys \['tabels'\].*'tables'"),
+        ({"pipeline": {"evaluate": {"methods": ["apf", "ppo"]}}}, "valid: apf, sac, apf_est"),
         ({"policy": {"extractor_kwargs": {"features": 8}}}, "leave extractor_kwargs"),
         ({"pretrain": {"head": "conv"}}, "valid: linear, grid"),
         ({"pretrain": {"embed_dim": 64}}, "embed_dim must be rows \\* cols = 32"),

@@ -91,8 +91,8 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
 pipeline:
   environments: {image_size: [144, 256], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG]}
   train: {retrain: false, seed: 0, training_seeds: [0, 1, 2]}
-  evaluate: {methods: [apf, sac], scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG,
-                                             HB1, HB2, HB3, HB4],
+  evaluate: {methods: [apf, sac, apf_est],
+             scenarios: [TL1, TL2, TL3, TL4, TU1, TU2, TU3, TU4, FP, PG, HB1, HB2, HB3, HB4],
              speeds: [2.0, 3.0, 3.5], n_trials: 10, workers: 2, apf_image_size: [144, 256],
              training_seeds: [0, 1, 2], backend: process}
   tables: {n_boot: 10000}

@@ -66,7 +66,7 @@ pretrain:
 pipeline:
   environments: {image_size: [36, 64], scenarios: [TL1, PG]}
   train: {retrain: true, seed: 0, training_seeds: [0, 1]}
-  evaluate: {methods: [apf, sac], scenarios: [PG], speeds: [3.5], n_trials: 2, workers: 2,
+  evaluate: {methods: [apf, sac, apf_est], scenarios: [PG], speeds: [3.5], n_trials: 2, workers: 2,
              apf_image_size: [36, 64], training_seeds: [0, 1], backend: process}
   tables: {n_boot: 200}
   figures: {indoor: TL1, outdoor: PG, fig5_speed: 3.5, fig5_seeds: [0, 1]}
