@@ -178,8 +178,8 @@ def scenario_summary(scenarios: Sequence[str]):
 
 
 # --- Stage 04: results -----------------------------------------------------------------------
-METHOD_COLORS = {"sac": "tab:orange", "apf": "tab:purple"}  # Fig. 5's colours
-METHOD_LABELS = {"sac": "Ours (SAC)", "apf": "APF-CATF"}
+METHOD_COLORS = {"sac": "tab:orange", "apf": "tab:purple", "apf_est": "tab:green"}  # Fig. 5's
+METHOD_LABELS = {"sac": "Ours (SAC)", "apf": "APF-CATF", "apf_est": "APF-CATF (est. depth)"}
 
 
 def trajectories(

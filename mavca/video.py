@@ -41,8 +41,9 @@ from mavca.worlds.primitives import STRUCTURE_LABELS
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_POLICY = ROOT / "data" / "models" / "cpu" / "policy.zip"
-METHOD_LABELS = {"sac": "SAC (ours)", "apf": "APF-CATF"}
-METHOD_RGB = {"sac": (255, 127, 14), "apf": (148, 103, 189)}  # Fig. 5's orange and purple
+METHOD_LABELS = {"sac": "SAC (ours)", "apf": "APF-CATF", "apf_est": "APF-CATF (est. depth)"}
+# Fig. 5's orange and purple; matplotlib's green for APF-CATF on estimated depth
+METHOD_RGB = {"sac": (255, 127, 14), "apf": (148, 103, 189), "apf_est": (44, 160, 44)}
 
 CAMERA_SIZE = paper.IMAGE_SIZE  # (144, 256): the MAV camera as the paper renders it
 CHASE_SIZE = (288, 512)
@@ -414,7 +415,8 @@ def make_controller(
     """The evaluation's controller of a method and the env image size it needs.
 
     "sac": the SB3 policy (a path, default the shipped cpu policy) at its own input size;
-    "apf": APF-CATF at `image_size` (default 144x256, as in Table I).
+    "apf": APF-CATF at `image_size` (default 144x256, as in Table I);
+    "apf_est": APF-CATF on the depth that policy's frozen encoder estimates, at its input size.
     """
     evaluation.check_method(method)
     if method == "apf":
@@ -425,6 +427,10 @@ def make_controller(
     size = evaluation.policy_image_size(model)
     if image_size is not None and tuple(image_size) != size:
         raise ValueError(f"image_size {tuple(image_size)} does not match the policy's {size}")
+    if method == "apf_est":
+        from mavca.apf_est import EstimatedDepthAPF
+
+        return EstimatedDepthAPF.from_policy(model), size
     return model, size
 
 
