@@ -13,8 +13,9 @@ that frame, so both methods see the same thing:
 
 The frame's resolution is enough: the expansion adds no information (a cell is one depth
 whatever the pixel count), and at 36x64 (f_x = 32 px) neighbouring rays at depth d are d/32 m
-apart, under the 0.25 m voxel edge up to 8 m, beyond the keep-out radius delta_2 = 5 m. So
-every voxel that can shape the command is filled, with 1/16 of the points of 144x256.
+apart, under the 0.25 m voxel edge up to 8 m, beyond the keep-out radius delta_2 = 5 m. 144x256
+only samples the same flat patches more densely, with 16 times the points (on 120 frames of
+TL1 and the empty corridor dist_min differed by at most 0.15 m between the two).
 
 What the estimate loses against the ground-truth image:
 - per-cell minimum: the encoder was fitted to the minimum depth over each cell, so the whole
