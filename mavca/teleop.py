@@ -1,6 +1,6 @@
 """Live teleoperation: you steer with the keyboard, the assistant (SAC or APF-CATF) flies it.
 
-    python -m mavca.teleop --method sac|apf --scenario TL1 [--speed 2.0] [--seed 0]
+    python -m mavca.teleop --method sac|apf|apf_est --scenario TL1 [--speed 2.0] [--seed 0]
         [--policy PATH] [--video session.mp4] [--gif session.gif] [--script FILE]
         [--max-seconds S]
 
