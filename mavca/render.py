@@ -33,6 +33,7 @@ import atexit
 import functools
 import math
 import weakref
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -65,10 +66,26 @@ MAX_MESH_VERTICES, MAX_MESH_INDICES = 131_072, 524_288  # pybullet's limits per 
 # tops, faces towards the camera, left- and right-facing sides get distinct shades.
 LIGHT_DIRECTION = tuple(np.array([-0.45, 0.25, 1.0]) / np.linalg.norm([-0.45, 0.25, 1.0]))
 LIGHT_AMBIENT, LIGHT_DIFFUSE, LIGHT_SPECULAR = 0.45, 0.55, 0.02
+LIGHT_RGB = (1.0, 1.0, 1.0)
 SKY_RGB = (160, 200, 240)  # outdoor background (open sky)
 INDOOR_BACKGROUND_RGB = (50, 50, 55)  # indoor background: what lies beyond the far plane
 VIEW_NEAR, VIEW_FAR = 0.1, 1000.0  # clipping planes of third-person views [m]
 FALLBACK_RGB = (0.6, 0.6, 0.6)  # flat colour when the materials module is unavailable
+
+
+class Lighting(NamedTuple):
+    """TinyRenderer's light: a unit vector towards it, its colour and the Lambert/Phong weights.
+    The default is the one every frame of the env is drawn with; `mavca.randomization` draws
+    others for the encoder's training frames."""
+
+    direction: tuple[float, float, float] = LIGHT_DIRECTION
+    color: tuple[float, float, float] = LIGHT_RGB
+    ambient: float = LIGHT_AMBIENT
+    diffuse: float = LIGHT_DIFFUSE
+    specular: float = LIGHT_SPECULAR
+
+
+DEFAULT_LIGHTING = Lighting()
 
 
 def projection_matrix(
@@ -549,7 +566,8 @@ class Renderer:
         _OPEN.add(self)
         self._projection = projection_matrix(self.image_size, self.fov_deg, self.near, self.far)
         self._lists = _SHARED_LISTS  # one set per process: pybullet never frees them
-        self._textures: dict[str, int | None] = {}  # material -> texture id in this client
+        self._textures: dict[str, int | None] = {}  # material or PNG -> texture id in the client
+        self._texture_files: dict[str, str] = {}  # material -> PNG, overrides of the loaded world
         self._retired_vertices = 0  # vertices of removed bodies, still held by the server
         self._vertices = 0  # vertices of the loaded world
         self._clear_scene()
@@ -575,11 +593,15 @@ class Renderer:
         self._clear_scene()
         self.world = None
 
-    def load_world(self, world: World) -> None:
-        """(Re)build the scene from world.primitives. A no-op if this world is already loaded."""
-        if world is self.world:
+    def load_world(self, world: World, textures: Mapping[str, str] | None = None) -> None:
+        """(Re)build the scene from world.primitives. A no-op if this world is already loaded
+        with the same textures. `textures` maps materials to PNG files drawn instead of their
+        own texture (domain randomization of the encoder's frames; default: none)."""
+        textures = dict(textures or {})
+        if world is self.world and textures == self._texture_files:
             return
         self._remove_world()
+        self._texture_files = textures
         mesh = world_mesh(world.primitives, facet_width(self.image_size[1]))
         self._lists.load(mesh)
         for chunk in mesh.chunks:
@@ -603,23 +625,32 @@ class Renderer:
         self.world = world
 
     def _texture(self, material: str) -> int | None:
-        """The texture id of a material in this client, loaded on first use."""
-        if material not in self._textures:
-            png = _texture_file(material)
-            self._textures[material] = None if png is None else self._p.loadTexture(png)
-        return self._textures[material]
+        """The texture id of a material in this client (its override if the world has one),
+        loaded on first use."""
+        key = self._texture_files.get(material, material)  # an override's key is its file
+        if key not in self._textures:
+            png = self._texture_files.get(material) or _texture_file(material)
+            self._textures[key] = None if png is None else self._p.loadTexture(png)
+        return self._textures[key]
 
     def render(
-        self, position: np.ndarray, rotation: np.ndarray, depth: bool = False
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        depth: bool = False,
+        lighting: Lighting = DEFAULT_LIGHTING,
+        background: tuple[int, int, int] | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The MAV camera at (position, R body->inertial): RGB (H, W, 3) uint8 and, if asked,
-        z-depth (H, W) float32 metres from the same render (far where nothing is hit)."""
+        z-depth (H, W) float32 metres from the same render (far where nothing is hit).
+        `lighting` and `background` (RGB where nothing is hit; default: sky outdoors, else
+        the indoor grey) change the image only, never the depth."""
         eye, forward, up = camera_frame(position, rotation, self.body_fixed)
         view = self._p.computeViewMatrix(eye, eye + forward, up)
         self._cull(
             frustum_planes(eye, forward, up, self.image_size, self.fov_deg, self.near, self.far)
         )
-        rgb, buffer = self._draw(self.image_size, view, self._projection)
+        rgb, buffer = self._draw(self.image_size, view, self._projection, lighting, background)
         if not depth:
             return rgb, None
         z = linearise_depth(buffer, self.near, self.far)
@@ -654,7 +685,12 @@ class Renderer:
         self._shown = show
 
     def _draw(
-        self, size: tuple[int, int], view: list[float], projection: list[float]
+        self,
+        size: tuple[int, int],
+        view: list[float],
+        projection: list[float],
+        lighting: Lighting = DEFAULT_LIGHTING,
+        background: tuple[int, int, int] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         h, w = size
         _, _, rgba, buffer, _ = self._p.getCameraImage(
@@ -665,16 +701,16 @@ class Renderer:
             renderer=pybullet.ER_TINY_RENDERER,
             flags=pybullet.ER_NO_SEGMENTATION_MASK,
             shadow=0,
-            lightDirection=LIGHT_DIRECTION,
-            lightColor=(1.0, 1.0, 1.0),
-            lightAmbientCoeff=LIGHT_AMBIENT,
-            lightDiffuseCoeff=LIGHT_DIFFUSE,
-            lightSpecularCoeff=LIGHT_SPECULAR,
+            lightDirection=lighting.direction,
+            lightColor=lighting.color,
+            lightAmbientCoeff=lighting.ambient,
+            lightDiffuseCoeff=lighting.diffuse,
+            lightSpecularCoeff=lighting.specular,
         )
         rgba = np.reshape(rgba, (h, w, 4))
         buffer = np.reshape(buffer, (h, w))
         rgb = np.ascontiguousarray(rgba[:, :, :3])
-        rgb[buffer >= 1.0] = self._background
+        rgb[buffer >= 1.0] = self._background if background is None else background
         return rgb, buffer
 
     def close(self) -> None:
