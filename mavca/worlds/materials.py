@@ -14,6 +14,7 @@ ground box.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import zlib
 from collections.abc import Callable
@@ -506,6 +507,61 @@ def texture_rgb(name: str) -> np.ndarray:
     out = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     out.setflags(write=False)
     return out
+
+
+# --- Randomized textures (domain randomization of the encoder's frames) --------------------
+
+RANDOM_PATTERNS = ("noise", "stripes", "checker", "cells", "blobs")
+_RGB_TO_YIQ = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+_YIQ_TO_RGB = np.linalg.inv(_RGB_TO_YIQ)
+
+
+def recolored(rgb: np.ndarray, hue_turns: float, saturation: float, value: float) -> np.ndarray:
+    """An image (..., 3) in [0, 1] with its hue rotated by hue_turns (a full turn is 1), its
+    saturation and brightness scaled (in YIQ, where all three are linear), clipped to [0, 1]."""
+    c, s = math.cos(2 * math.pi * hue_turns), math.sin(2 * math.pi * hue_turns)
+    yiq = np.diag([value, saturation * value, saturation * value]) @ np.array(
+        [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    )
+    return np.clip(np.asarray(rgb, float) @ (_YIQ_TO_RGB @ yiq @ _RGB_TO_YIQ).T, 0.0, 1.0)
+
+
+def random_texture(rng: np.random.Generator, n: int = TEXTURE_PX) -> np.ndarray:
+    """A periodic procedural texture of random colours (n, n, 3) in [0, 1], one of
+    RANDOM_PATTERNS, with fine grain on top: noise fields, stripes, checkers, Voronoi cells or
+    thresholded blobs, none modelled on a held-out material."""
+    pattern = str(rng.choice(RANDOM_PATTERNS))
+    a, b = rng.uniform(0.03, 0.97, size=(2, 3))
+    rows, cols = _grid(n)
+    if pattern == "noise":
+        field = _noise(rng, n, rng.uniform(0.5, 3.5), stretch=rng.choice([1.0, rng.uniform(2, 30)]))
+        t = 1.0 / (1.0 + np.exp(-rng.uniform(0.5, 3.0) * field))
+        img = _mix(_solid(tuple(a), n), _solid(tuple(b), n), t)
+    elif pattern == "stripes":
+        k = int(rng.integers(2, 33))  # periods across the texture
+        i, j = (int(v) for v in rng.choice([(1, 0), (0, 1), (1, 1), (1, -1)]))
+        phase = ((i * rows + j * cols) * k / n) % 1.0
+        t = (phase < rng.uniform(0.2, 0.8)).astype(float)
+        img = _mix(_solid(tuple(a), n), _solid(tuple(b), n), t)
+    elif pattern == "checker":
+        k = int(rng.choice([2, 4, 8, 16]))
+        cell = n // k
+        t = ((rows // cell + cols // cell) % 2).astype(float)
+        img = _mix(_solid(tuple(a), n), _solid(tuple(b), n), t)
+        if rng.random() < 0.5:
+            img[(rows % cell < 2) | (cols % cell < 2)] = rng.uniform(0.1, 0.9, size=3)
+    elif pattern == "cells":
+        n_cells = int(rng.integers(8, 100))
+        cell, border = _voronoi(rng, n, n_cells)
+        mix = rng.uniform(0.0, 1.0, size=n_cells)[cell]
+        img = _mix(_solid(tuple(a), n), _solid(tuple(b), n), mix)
+        img[border < rng.uniform(0.0, 3.0)] *= rng.uniform(0.3, 1.0)
+    else:
+        field = _noise(rng, n, rng.uniform(2.0, 4.0))
+        t = (field > rng.uniform(-0.8, 0.8)).astype(float)
+        img = _mix(_solid(tuple(a), n), _solid(tuple(b), n), t)
+    grain = 1.0 + rng.uniform(0.0, 0.15) * _noise(rng, n, rng.uniform(0.0, 2.0))
+    return np.clip(img * grain[..., None], 0.0, 1.0)
 
 
 def cache_dir() -> Path:

@@ -1,4 +1,5 @@
-"""Scene generators: the corridor (training, TL, TU, empty), the football pitch and the playground.
+"""Scene generators: the corridor (training, TL, TU, empty), the football pitch, the playground
+and the open field (outdoor training frames of the depth encoder only).
 
 Every scene is a `World`: structure (floor or ground, walls, ceiling, fences) plus objects from
 the catalog. Structure slabs are split into ~5 m panels because pybullet maps a texture once
@@ -131,6 +132,17 @@ PG_MATERIALS = {
     "bench": ("wood",),
     "tree": ("bark",),
 }
+
+# Open field (OF): outdoor frames for the encoder's training only, never an evaluation scene
+OF_BOUNDS = ((-10.0, -30.0, paper.FLOOR_Z), (110.0, 30.0, paper.FLOOR_Z + 10.0))
+OF_X_MAX = paper.X_MAX_FP  # the requested line runs as long as the football pitch's [m]
+OF_GROUNDS = materials.TRAIN_MATERIALS + ("grass", "sand")  # none of FP's or PG's own grounds
+OF_N_OBJECTS = (20, 45)  # catalog objects and simple solids, inclusive range
+OF_SOLID_FRACTION = 0.5  # share of the objects that are simple boxes and cylinders
+OF_SPREAD_Y = 20.0  # objects off the line are scattered over |y| <= this [m]
+OF_LINE_FRACTION = 0.4  # share of each kind placed on the line
+OF_SOLID_HALF = ((0.2, 2.5), (0.2, 2.5), (0.3, 3.0))  # box half extents x, y, z ranges [m]
+OF_PILLAR = ((0.15, 1.2), (0.5, 4.0))  # cylinder radius and half height ranges [m]
 
 
 # --- Geometry ------------------------------------------------------------------------------
@@ -803,6 +815,80 @@ def playground(seed: int) -> World:
         seed,
         dict(kind="playground", ground="rubber"),
     )
+
+
+def open_field(
+    seed: int,
+    object_types: Sequence[str] = catalog.TRAIN_TYPES,
+    materials_: Sequence[str] = materials.TRAIN_MATERIALS,
+    grounds: Sequence[str] = OF_GROUNDS,
+    name: str = "OF",
+) -> World:
+    """OF: open ground under open sky, catalog objects and simple boxes and cylinders on and
+    around the line, no walls, ceiling or fence. Outdoor frames for the encoder's training
+    (mavca.randomization) that are neither FP nor PG; deterministic in seed."""
+    object_types = _check_names(object_types, catalog.ALL_TYPES, "object type")
+    materials_ = _check_names(materials_, materials.ALL_MATERIALS, "material")
+    grounds = _check_names(grounds, materials.ALL_MATERIALS, "ground material")
+    rng = np.random.default_rng(seed)
+    ground, ring = (str(m) for m in rng.choice(grounds, size=2))
+    (x0, y0, _), (x1, y1, _) = OF_BOUNDS
+    structure = ground_with_ring((x0, y0), (x1, y1), ground, paper.PANEL_SIZE, ring)
+    n = int(rng.integers(OF_N_OBJECTS[0], OF_N_OBJECTS[1] + 1))
+    n_solids = int(round(n * OF_SOLID_FRACTION))
+    layout = Layout((paper.START_CLEAR_X, OF_X_MAX), (y0, y1), passage=None)
+    scatter(
+        layout, rng, n - n_solids, object_types, materials_, layout.x_range, OF_SPREAD_Y,
+        OF_X_MAX, line_fraction=OF_LINE_FRACTION,
+    )  # fmt: skip
+    n_line = math.ceil(n_solids * OF_LINE_FRACTION)
+    edges = np.linspace(layout.x_range[0], OF_X_MAX, n_line + 1)
+    m = paper.LINE_MARGIN
+    for k in range(n_line):
+        _place_solid(layout, rng, materials_, (edges[k], edges[k + 1]), (-m, m), OF_X_MAX)
+    for _ in range(PLACEMENT_TRIES):
+        if len(layout.items) >= n:
+            break
+        _place_solid(layout, rng, materials_, layout.x_range, (-OF_SPREAD_Y, OF_SPREAD_Y))
+    meta = dict(kind="open_field", ground=ground, ring=ring)
+    return _world(name, structure, layout.items, OF_BOUNDS, OF_X_MAX, True, seed, meta)
+
+
+def solid(rng: np.random.Generator, x: float, y: float, material: str) -> Primitive:
+    """A simple solid standing on the floor at (x, y): a turned box ("block") or an upright
+    cylinder ("pillar"), sizes drawn from OF_SOLID_HALF and OF_PILLAR."""
+    if rng.random() < 0.5:
+        half = tuple(float(rng.uniform(*r)) for r in OF_SOLID_HALF)
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        centre = _floats((x, y, paper.FLOOR_Z + half[2]))
+        return Primitive("box", centre, half, (0.0, 0.0, yaw), material, "block")
+    radius, half_height = (float(rng.uniform(*r)) for r in OF_PILLAR)
+    centre = _floats((x, y, paper.FLOOR_Z + half_height))
+    return Primitive("cylinder", centre, (radius, half_height), material=material, label="pillar")
+
+
+def _place_solid(
+    layout: Layout,
+    rng: np.random.Generator,
+    materials_: Sequence[str],
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    x_max: float | None = None,
+) -> Placed | None:
+    """`place` for a simple solid: drawn until it fits the layout (and, with x_max, comes within
+    LINE_MARGIN of the line), or None."""
+    for _ in range(PLACEMENT_TRIES):
+        mat = str(rng.choice(materials_))
+        x, y = float(rng.uniform(*x_range)), float(rng.uniform(*y_range))
+        prim = solid(rng, x, y, mat)
+        lo, hi = footprint([prim])
+        if not layout.fits(lo, hi) or (x_max is not None and not near_line([prim], x_max)):
+            continue
+        lo_xy, hi_xy = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        item = Placed(prim.label, x, y, float(prim.rpy[2]), 1.0, mat, (prim,), lo_xy, hi_xy)
+        layout.add(item)
+        return item
+    return None
 
 
 def _world(
