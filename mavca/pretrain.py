@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,7 +23,7 @@ from tqdm.auto import tqdm
 from mavca.atomic import atomic_path, write_atomic
 from mavca.baseline import APFCATF, tracking_action
 from mavca.policy import DepthEncoder, save_depth_encoder, to_nchw
-from mavca.profiles import Profile, ProfileSource, load_profile
+from mavca.profiles import PretrainArgs, Profile, ProfileSource, load_profile
 
 
 def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
@@ -37,18 +38,42 @@ def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) ->
     return (1.0 - np.minimum(cells, depth_max) / depth_max).astype(np.float32)
 
 
+def perturbed_flight(
+    env: gym.Env, rng: np.random.Generator, pre: PretrainArgs, apf: APFCATF
+) -> Iterator[tuple[dict, dict]]:
+    """One episode of the frame collection: (obs, info) at every step, from the reset on.
+
+    The episode is flown by one of two behaviours, both with an AR(1) jerk perturbation of a
+    random scale: the APF-CATF baseline (with probability `apf_fraction`; it reads the
+    ground-truth depth, so it flies deep into the corridor and past obstacles) or the tracking
+    cascade alone (which runs into what is on the line, for close-up views). Frames thus cover
+    what SAC meets: on and off the line, tilted, near and far from obstacles. Draws from rng
+    only as far as it is iterated.
+    """
+    obs, info = env.reset(seed=int(rng.integers(2**31)))
+    use_apf = rng.random() < pre.apf_fraction
+    sigma, noise, rho = rng.uniform(*pre.noise_std), np.zeros(3), pre.noise_rho
+    for _ in range(pre.max_episode_steps):
+        yield obs, info
+        noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
+        base = apf.act(obs, info) if use_apf else tracking_action(obs["state"])
+        action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return
+
+
 def collect_depth_frames(
     profile: Profile, n_frames: int, seed: int, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors.
-
-    Each episode (a new corridor) is flown by one of two behaviours, both with an AR(1) jerk
-    perturbation of a random scale: the APF-CATF baseline (with probability `apf_fraction`; it
-    reads the ground-truth depth, so it flies deep into the corridor and past obstacles) or the
-    tracking cascade alone (which runs into what is on the line, for close-up views). Frames thus
-    cover what SAC meets: on and off the line, tilted, near and far from obstacles.
-    """
+    """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors,
+    flown by `perturbed_flight`. With `pretrain.randomize` set, the frames are domain-randomized
+    instead (`mavca.randomization.collect_randomized_frames`)."""
     pre = profile.pretrain
+    if pre.randomize is not None:
+        from mavca.randomization import collect_randomized_frames
+
+        return collect_randomized_frames(profile, n_frames, seed, progress)
     env = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True))
     apf = APFCATF()
     rng = np.random.default_rng(seed)
@@ -58,22 +83,13 @@ def collect_depth_frames(
     bar = None
     if progress:
         bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
-    i, rho = 0, pre.noise_rho
+    i = 0
     while i < n_frames:
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        use_apf = rng.random() < pre.apf_fraction
-        sigma, noise = rng.uniform(*pre.noise_std), np.zeros(3)
-        for _ in range(pre.max_episode_steps):
+        for obs, _ in perturbed_flight(env, rng, pre, apf):
             images[i] = obs["image"]
             targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
             i += 1
             if i == n_frames:
-                break
-            noise = rho * noise + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(3)
-            base = apf.act(obs, info) if use_apf else tracking_action(obs["state"])
-            action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
-            obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
                 break
         if bar is not None:
             bar.update(i - bar.n)

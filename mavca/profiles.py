@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 import yaml
 
 from mavca.expert import Expert, check_clearance_gain, check_path_gain, check_path_room
+from mavca.paper import MAV_RADIUS
 
 # The choices of the network sections; mavca.policy implements them (importing it here would
 # import torch with every profile; tests/test_profiles.py checks that the two agree).
@@ -199,6 +200,94 @@ class EvalArgs(_Section):
 
 
 @dataclass(frozen=True)
+class RandomizeArgs(_Section):
+    """`pretrain.randomize:` domain randomization of the encoder's training frames
+    (mavca.randomization), so that it reads geometry, not the look of the training corridors.
+    Per episode: the world (corridor or open field, distractors), its textures, the light and
+    the background; per frame: the camera pose (image and depth at the same pose) and the
+    image's photometry. Held-out objects, materials, barriers and filler are never drawn."""
+
+    section: ClassVar[str] = "pretrain.randomize"
+    unit_keys: ClassVar[tuple[str, ...]] = ("light_tint", "brightness", "channel_gain")  # in [0, 1]
+
+    plain_fraction: float
+    """share of episodes drawn as the env draws them (no randomization at all)"""
+    open_field_fraction: float
+    """share of episodes flown in an open field (scenes.open_field) instead of a corridor"""
+    distractors: tuple[int, int]
+    """extra random boxes, cylinders and spheres per world, inclusive range"""
+    distractor_size: tuple[float, float]
+    """[m] range of a distractor's half extents (radius of the round ones)"""
+    texture_fraction: float
+    """probability that a material of the world is drawn with a texture of the bank"""
+    texture_bank: int
+    """randomized textures made per collection, drawn from per material and episode"""
+    procedural_fraction: float
+    """share of the bank that are procedural patterns (the rest: recoloured training materials)"""
+    hue_shift: float
+    """[turns] hue rotation of a recoloured training material ~ U(-hue_shift, hue_shift)"""
+    texture_saturation: tuple[float, float]
+    """range of the saturation scale of a recoloured training material"""
+    texture_value: tuple[float, float]
+    """range of the brightness scale of a recoloured training material"""
+    light_elevation_deg: tuple[float, float]
+    """[deg] range of the light's elevation above the horizon (its azimuth is uniform)"""
+    light_ambient: tuple[float, float]
+    """range of the ambient coefficient (the env's: 0.45)"""
+    light_diffuse: tuple[float, float]
+    """range of the diffuse coefficient (the env's: 0.55)"""
+    light_specular: tuple[float, float]
+    """range of the specular coefficient (the env's: 0.02)"""
+    light_tint: float
+    """light colour: each channel 1 - U(0, light_tint) (0: white)"""
+    background_fraction: float
+    """probability that what lies beyond the far plane (sky, corridor end) is a random colour"""
+    camera_position_std: float
+    """[m] camera jitter per axis, std (clipped at 2 std, inside the MAV's collision sphere)"""
+    camera_angle_std_deg: float
+    """[deg] camera jitter of roll, pitch and yaw, std (clipped at 2 std)"""
+    photometric_fraction: float
+    """share of frames whose image is jittered (brightness ... blur below)"""
+    brightness: float
+    """additive brightness ~ U(-brightness, brightness), as a fraction of full scale"""
+    contrast: tuple[float, float]
+    """range of the contrast scale about the frame's mean"""
+    saturation: tuple[float, float]
+    """range of the saturation scale (0: grey)"""
+    gamma: tuple[float, float]
+    """range of the gamma exponent"""
+    channel_gain: float
+    """per-channel gain ~ U(1 - channel_gain, 1 + channel_gain) (white balance)"""
+    pixel_noise_std: tuple[float, float]
+    """[grey levels of 255] range of the frame's Gaussian pixel noise std"""
+    blur_fraction: float
+    """share of jittered frames that are also blurred"""
+    blur_sigma_px: tuple[float, float]
+    """[px] range of the Gaussian blur's std"""
+
+    def check(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name.endswith("_fraction") or f.name in self.unit_keys:
+                if not 0.0 <= value <= 1.0:
+                    raise ValueError(f"pretrain.randomize.{f.name} must be in [0, 1]")
+            elif isinstance(value, tuple) and not 0 <= value[0] <= value[1]:
+                raise ValueError(f"pretrain.randomize.{f.name} must be [lo, hi] with 0 <= lo <= hi")
+        _positive(self.texture_bank, "pretrain.randomize.texture_bank")
+        if not 0.0 <= self.hue_shift <= 0.5:
+            raise ValueError("pretrain.randomize.hue_shift must be in [0, 0.5] turns")
+        if not self.light_elevation_deg[1] <= 90.0:
+            raise ValueError("pretrain.randomize.light_elevation_deg must lie in [0, 90]")
+        if not 0.0 <= 2.0 * self.camera_position_std < MAV_RADIUS:
+            raise ValueError(
+                f"pretrain.randomize.camera_position_std must be in [0, {MAV_RADIUS / 2}) m: "
+                "the jittered camera stays inside the MAV's collision sphere"
+            )
+        if not self.camera_angle_std_deg >= 0.0:
+            raise ValueError("pretrain.randomize.camera_angle_std_deg must be >= 0")
+
+
+@dataclass(frozen=True)
 class PretrainArgs(_Section):
     """`pretrain:` the supervised depth encoder of extractor "pretrained" (mavca.pretrain)."""
 
@@ -238,6 +327,9 @@ class PretrainArgs(_Section):
     """share of frames (the last ones flown) held out to validate"""
     seed: int
     """seed of the collection and the fit"""
+    randomize: RandomizeArgs | None = None
+    """domain randomization of the collected frames (null: off, the frames the env draws);
+    optional, so that profiles saved before it load as off"""
 
     def check(self) -> None:
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):

@@ -63,6 +63,7 @@ pretrain:
   learning_rate: 1.0e-3
   val_fraction: 0.1
   seed: 0
+  randomize: null               # domain randomization of the frames (mavca.randomization): off
 
 warm_start:                     # mavca.imitation (the expert is never deployed)
   demo_steps: 60000             # perturbed expert flights: encoder frames and the first fit

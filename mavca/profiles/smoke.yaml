@@ -60,6 +60,7 @@ pretrain:
   learning_rate: 1.0e-3
   val_fraction: 0.2
   seed: 0
+  randomize: null               # domain randomization of the frames (mavca.randomization): off
 
 # Notebook parameters of ./reproduce.sh --profile smoke (mavca.pipeline): the whole pipeline in
 # minutes, to prove it runs; its numbers mean nothing.
