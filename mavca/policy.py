@@ -410,6 +410,76 @@ class PretrainedEncoderExtractor(_ImageStateExtractor):
             return self.encoder.embed(image)
 
 
+def frozen_encoders(model: Any) -> list[DepthEncoder]:
+    """Every distinct frozen `DepthEncoder` of an SB3 model's policy: the shared one of actor
+    and critic and the target critic's copy (SB3 keeps one there too)."""
+    found: dict[int, DepthEncoder] = {}
+    for module in model.policy.modules():
+        if isinstance(module, PretrainedEncoderExtractor):
+            found.setdefault(id(module.encoder), module.encoder)
+    return list(found.values())
+
+
+def policy_encoder(policy_zip: str | Path) -> DepthEncoder:
+    """A copy of the frozen depth encoder of a saved SAC policy (its actor's)."""
+    from stable_baselines3 import SAC
+
+    model = SAC.load(str(policy_zip), device="cpu")
+    encoder = model.policy.actor.features_extractor.encoder
+    copy = DepthEncoder(
+        encoder.image_hw,
+        grid=encoder.grid,
+        channels=tuple(m.out_channels for m in encoder.conv_layers()),
+        kernels=tuple(m.kernel_size[0] for m in encoder.conv_layers()),
+        strides=tuple(m.stride[0] for m in encoder.conv_layers()),
+        embed_dim=encoder.embed_dim,
+        head=encoder.head_kind,
+    )
+    copy.load_state_dict(encoder.state_dict())
+    return copy.eval()
+
+
+def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path) -> None:
+    """Write a copy of a saved SAC policy whose frozen encoders (actor, critic and target
+    critic) carry the weights of the encoder file `encoder_path` (`save_depth_encoder`); the
+    heads are unchanged, so the control reads the new encoder's grid. Written atomically, its
+    members LZMA-compressed as shipped policies are (`mavca.models.copy_compressed`).
+    ValueError if the policy has no frozen encoder or its architecture differs."""
+    import tempfile
+
+    from stable_baselines3 import SAC
+
+    from mavca.checkpoints import save_atomic
+    from mavca.models import copy_compressed
+
+    model = SAC.load(str(policy_zip), device="cpu")
+    new = load_depth_encoder(encoder_path)
+    targets = frozen_encoders(model)
+    if not targets:
+        raise ValueError(f"{policy_zip}: no frozen DepthEncoder (extractor 'pretrained')")
+    for encoder in targets:
+        if _architecture(encoder) != _architecture(new):
+            raise ValueError(
+                f"{encoder_path}: encoder for images {new.image_hw}, grid {new.grid}, head "
+                f"{new.head_kind!r}; {policy_zip} needs {encoder.image_hw}, {encoder.grid}, "
+                f"{encoder.head_kind!r} with the same layers"
+            )
+        encoder.load_state_dict(new.state_dict())
+    # the weights travel in the zip: a copy naming an encoder file would load that file's
+    extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
+    extractor_kwargs.pop("encoder_path", None)
+    with tempfile.TemporaryDirectory() as folder:
+        saved = Path(folder) / "policy.zip"
+        save_atomic(model, saved)
+        copy_compressed(saved, out_zip)
+
+
+def _architecture(encoder: DepthEncoder) -> tuple:
+    """What must agree for one encoder's weights to serve in place of another's."""
+    shapes = {k: tuple(v.shape) for k, v in encoder.state_dict().items()}
+    return encoder.image_hw, encoder.grid, encoder.head_kind, shapes
+
+
 EXTRACTORS = {
     "resnet34": ResNet34Extractor,
     "compact": CompactCNNExtractor,

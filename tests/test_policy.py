@@ -337,3 +337,48 @@ def test_build_encoder_follows_the_profile(name):
     assert encoder.head_kind == pre.head and encoder.embed_dim == pre.embed_dim
     h, w = load_profile(name).env.image_size
     assert encoder.embed(th.rand(2, 3, h, w)).shape == (2, pre.embed_dim)
+
+
+def tiny_pretrained_sac(tmp_path, seed: int = 0) -> tuple[SAC, dict]:
+    """A SAC with a frozen grid-head DepthEncoder on 24 x 32 images, as the shipped policy's."""
+    kwargs = dict(grid=(2, 4), channels=(4, 4), kernels=(3, 3), strides=(2, 2), embed_dim=8)
+    kwargs["head"] = "grid"
+    th.manual_seed(seed)
+    save_depth_encoder(DepthEncoder((24, 32), **kwargs), tmp_path / "old.pt")
+    extractor_kwargs = {"encoder_kwargs": kwargs, "encoder_path": str(tmp_path / "old.pt")}
+    policy_kwargs = {
+        "features_extractor_class": PretrainedEncoderExtractor,
+        "features_extractor_kwargs": extractor_kwargs,
+        "share_features_extractor": True,
+        "net_arch": [16],
+        "normalize_images": False,
+    }
+    model = SAC("MultiInputPolicy", SpacesEnv(), policy_kwargs=policy_kwargs, buffer_size=10)
+    return model, kwargs
+
+
+def test_replace_encoder_swaps_every_frozen_copy_and_nothing_else(tmp_path):
+    from mavca.policy import frozen_encoders, policy_encoder, replace_encoder
+
+    model, kwargs = tiny_pretrained_sac(tmp_path)
+    assert len(frozen_encoders(model)) == 2  # actor = critic, and the target critic's copy
+    model.save(tmp_path / "policy.zip")
+    th.manual_seed(1)
+    new = DepthEncoder((24, 32), **kwargs)
+    save_depth_encoder(new, tmp_path / "new.pt")
+    replace_encoder(tmp_path / "policy.zip", tmp_path / "new.pt", tmp_path / "out.zip")
+    (tmp_path / "old.pt").unlink()  # the copy names no encoder file: its weights are inside
+    out = SAC.load(tmp_path / "out.zip", device="cpu")
+    new_weights = new.state_dict()
+    for encoder in frozen_encoders(out) + [policy_encoder(tmp_path / "out.zip")]:
+        assert all(th.equal(encoder.state_dict()[k], v) for k, v in new_weights.items())
+    heads = {k: v for k, v in model.policy.state_dict().items() if ".encoder." not in k}
+    assert all(th.equal(out.policy.state_dict()[k], v) for k, v in heads.items())
+    obs = SpacesEnv().reset(seed=0)[0]
+    action_old = model.predict(obs, deterministic=True)[0]
+    assert not np.allclose(out.predict(obs, deterministic=True)[0], action_old)
+    other = DepthEncoder((24, 32), **{**kwargs, "channels": (4, 8)})
+    save_depth_encoder(other, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="same layers"):
+        replace_encoder(tmp_path / "out.zip", tmp_path / "other.pt", tmp_path / "bad.zip")
+    assert not (tmp_path / "bad.zip").exists()
