@@ -5,13 +5,15 @@ A shipped model folder holds `policy.zip` (an SB3 SAC model that takes the RGB f
 policy whose frozen encoder SB3 stores twice), `profile.yaml` (the profile it was trained
 with), `progress.csv` (SB3's training log), `eval.csv` (held-out evaluations during training)
 and `info.json` (seed, steps, wall time, the commit it was trained at, which checkpoint was
-shipped).
+shipped). `replace_encoder` writes a copy of a policy with another frozen depth encoder
+(data/models/cpu/policy_dr.zip: the domain-randomized one, docs/training.md).
 """
 
 from __future__ import annotations
 
 import json
 import subprocess
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -38,6 +40,38 @@ def copy_compressed(src: str | Path, dst: str | Path) -> None:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_LZMA) as zout:
             for info in zin.infolist():
                 zout.writestr(info, zin.read(info), compress_type=zipfile.ZIP_LZMA)
+
+
+def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path) -> None:
+    """Write a copy of a saved SAC policy whose frozen encoders (actor, critic and target
+    critic) carry the weights of the encoder file `encoder_path` (`save_depth_encoder`); the
+    heads are unchanged, so the control reads the new encoder's grid. Written atomically, its
+    members LZMA-compressed as shipped policies are (`copy_compressed`).
+    ValueError if the policy has no frozen encoder or its architecture differs."""
+    from stable_baselines3 import SAC
+
+    from mavca.policy import encoder_architecture, frozen_encoders, load_depth_encoder
+
+    model = SAC.load(str(policy_zip), device="cpu")
+    new = load_depth_encoder(encoder_path)
+    targets = frozen_encoders(model)
+    if not targets:
+        raise ValueError(f"{policy_zip}: no frozen DepthEncoder (extractor 'pretrained')")
+    for encoder in targets:
+        if encoder_architecture(encoder) != encoder_architecture(new):
+            raise ValueError(
+                f"{encoder_path}: encoder for images {new.image_hw}, grid {new.grid}, head "
+                f"{new.head_kind!r}; {policy_zip} needs {encoder.image_hw}, {encoder.grid}, "
+                f"{encoder.head_kind!r} with the same layers"
+            )
+        encoder.load_state_dict(new.state_dict())
+    # the weights travel in the zip: a copy naming an encoder file would load that file's
+    extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
+    extractor_kwargs.pop("encoder_path", None)
+    with tempfile.TemporaryDirectory() as folder:
+        saved = Path(folder) / "policy.zip"
+        model.save(saved)
+        copy_compressed(saved, out_zip)
 
 
 def _commit() -> str:

@@ -439,42 +439,7 @@ def policy_encoder(policy_zip: str | Path) -> DepthEncoder:
     return copy.eval()
 
 
-def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path) -> None:
-    """Write a copy of a saved SAC policy whose frozen encoders (actor, critic and target
-    critic) carry the weights of the encoder file `encoder_path` (`save_depth_encoder`); the
-    heads are unchanged, so the control reads the new encoder's grid. Written atomically, its
-    members LZMA-compressed as shipped policies are (`mavca.models.copy_compressed`).
-    ValueError if the policy has no frozen encoder or its architecture differs."""
-    import tempfile
-
-    from stable_baselines3 import SAC
-
-    from mavca.checkpoints import save_atomic
-    from mavca.models import copy_compressed
-
-    model = SAC.load(str(policy_zip), device="cpu")
-    new = load_depth_encoder(encoder_path)
-    targets = frozen_encoders(model)
-    if not targets:
-        raise ValueError(f"{policy_zip}: no frozen DepthEncoder (extractor 'pretrained')")
-    for encoder in targets:
-        if _architecture(encoder) != _architecture(new):
-            raise ValueError(
-                f"{encoder_path}: encoder for images {new.image_hw}, grid {new.grid}, head "
-                f"{new.head_kind!r}; {policy_zip} needs {encoder.image_hw}, {encoder.grid}, "
-                f"{encoder.head_kind!r} with the same layers"
-            )
-        encoder.load_state_dict(new.state_dict())
-    # the weights travel in the zip: a copy naming an encoder file would load that file's
-    extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
-    extractor_kwargs.pop("encoder_path", None)
-    with tempfile.TemporaryDirectory() as folder:
-        saved = Path(folder) / "policy.zip"
-        save_atomic(model, saved)
-        copy_compressed(saved, out_zip)
-
-
-def _architecture(encoder: DepthEncoder) -> tuple:
+def encoder_architecture(encoder: DepthEncoder) -> tuple:
     """What must agree for one encoder's weights to serve in place of another's."""
     shapes = {k: tuple(v.shape) for k, v in encoder.state_dict().items()}
     return encoder.image_hw, encoder.grid, encoder.head_kind, shapes

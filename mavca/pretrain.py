@@ -5,11 +5,17 @@ encoder once, by supervision, as the paper leans on ImageNet for its ResNet-34: 
 training corridors (`collect_depth_frames`), renders each frame with its ground-truth depth,
 and fits a small CNN (`mavca.policy.DepthEncoder`) to predict a coarse grid of the per-cell
 minimum depth from the RGB frame (`fit_depth_encoder`). `mavca.train` then freezes it and SAC
-trains only the MLP heads on its embedding. The profile's `pretrain` section holds every value.
+trains only the MLP heads on its embedding. The profile's `pretrain` section holds every value;
+its `randomize` subsection (null: off) draws domain-randomized frames (`mavca.randomization`).
+
+    python -m mavca.pretrain --profile cpu --out encoder.pt [--randomize settings.yaml]
 """
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -20,10 +26,17 @@ import numpy as np
 import torch as th
 from tqdm.auto import tqdm
 
+from mavca import randomization
 from mavca.atomic import atomic_path, write_atomic
 from mavca.baseline import APFCATF, tracking_action
-from mavca.policy import DepthEncoder, save_depth_encoder, to_nchw
-from mavca.profiles import PretrainArgs, Profile, ProfileSource, load_profile
+from mavca.policy import (
+    DepthEncoder,
+    load_depth_encoder,
+    policy_encoder,
+    save_depth_encoder,
+    to_nchw,
+)
+from mavca.profiles import PretrainArgs, Profile, ProfileSource, load_profile, with_changes
 
 
 def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
@@ -67,15 +80,10 @@ def collect_depth_frames(
     profile: Profile, n_frames: int, seed: int, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """(images uint8 (N, H, W, 3), depth targets (N, rows, cols)) from random training corridors,
-    flown by `perturbed_flight`. With `pretrain.randomize` set, the frames are domain-randomized
-    instead (`mavca.randomization.collect_randomized_frames`)."""
+    flown by `perturbed_flight`. With `pretrain.randomize` set, every episode is drawn by
+    `mavca.randomization` instead (world, textures, light, background; camera and photometric
+    jitter per frame), the target from the depth of the frame's own render."""
     pre = profile.pretrain
-    if pre.randomize is not None:
-        from mavca.randomization import collect_randomized_frames
-
-        return collect_randomized_frames(profile, n_frames, seed, progress)
-    env = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True))
-    apf = APFCATF()
     rng = np.random.default_rng(seed)
     h, w = profile.env.image_size
     images = np.empty((n_frames, h, w, 3), np.uint8)
@@ -83,17 +91,25 @@ def collect_depth_frames(
     bar = None
     if progress:
         bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
-    i = 0
-    while i < n_frames:
-        for obs, _ in perturbed_flight(env, rng, pre, apf):
-            images[i] = obs["image"]
-            targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
-            i += 1
-            if i == n_frames:
-                break
-        if bar is not None:
-            bar.update(i - bar.n)
-    env.close()
+    with contextlib.ExitStack() as stack:
+        if pre.randomize is None:
+            env, bank = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True)), None
+        else:
+            env = randomization.RandomizedTeleopEnv(pre.randomize, rng, **profile.env.gym_kwargs())
+            bank = stack.enter_context(randomization.texture_bank(rng, pre.randomize))
+        apf, i = APFCATF(), 0
+        while i < n_frames:
+            if bank is not None:
+                env.next_episode(randomization.draw_episode(rng, pre.randomize, bank))
+            for obs, _ in perturbed_flight(env, rng, pre, apf):
+                images[i] = obs["image"]
+                targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
+                i += 1
+                if i == n_frames:
+                    break
+            if bar is not None:
+                bar.update(i - bar.n)
+        env.close()
     if bar is not None:
         bar.close()
     return images, targets
@@ -172,9 +188,17 @@ def fit_depth_encoder(
     return encoder.eval(), report
 
 
-def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: bool = True) -> dict:
+def pretrain_encoder(
+    profile: ProfileSource,
+    out_path: str | Path,
+    progress: bool = True,
+    init_encoder: str | Path | None = None,
+    epochs: int | None = None,
+) -> dict:
     """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
-    (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean)."""
+    (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean, the
+    randomization if any). `init_encoder` (an encoder file, or a policy zip for its frozen
+    encoder) continues that encoder's fit, for `epochs` (default: the profile's)."""
     profile = load_profile(profile)
     pre = profile.pretrain
     if pre is None:
@@ -182,8 +206,18 @@ def pretrain_encoder(profile: ProfileSource, out_path: str | Path, progress: boo
     t0 = time.time()
     images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
     t_data = time.time() - t0
-    encoder, report = fit_depth_encoder(images, targets, profile, progress)
+    encoder = None
+    if init_encoder is not None:
+        zipped = str(init_encoder).endswith(".zip")
+        encoder = policy_encoder(init_encoder) if zipped else load_depth_encoder(init_encoder)
+    encoder, report = fit_depth_encoder(
+        images, targets, profile, progress, encoder=encoder, epochs=epochs
+    )
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
+    if init_encoder is not None:
+        report["init_encoder"] = str(init_encoder)
+    if pre.randomize is not None:
+        report["randomize"] = dataclasses.asdict(pre.randomize)
     out_path = Path(out_path)
     with atomic_path(out_path) as tmp:
         save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
@@ -199,3 +233,34 @@ def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 5
             pred = encoder(to_nchw(x[k : k + batch], False))
             total += float(((pred - y[k : k + batch]) ** 2).sum())
     return total / y.numel()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m mavca.pretrain",
+        description="Collect frames and fit the depth encoder (pretrain section of a profile); "
+        "with --randomize, on domain-randomized frames (mavca.randomization).",
+    )
+    parser.add_argument("--profile", default="cpu", help="profile (default: cpu)")
+    parser.add_argument(
+        "--randomize", help="YAML file of a pretrain.randomize section (mavca/profiles/...)"
+    )
+    parser.add_argument("--frames", type=int, help="frames to collect (default: the profile's)")
+    parser.add_argument("--epochs", type=int, help="epochs of the fit (default: the profile's)")
+    parser.add_argument("--init", help="continue the fit of this encoder (.pt or a policy .zip)")
+    parser.add_argument("--out", required=True, help="encoder file to write (.pt)")
+    parser.add_argument("--torch-threads", type=int, default=1)
+    a = parser.parse_args(argv)
+    th.set_num_threads(a.torch_threads)
+    changes = {}
+    if a.randomize is not None:
+        changes["randomize"] = dataclasses.asdict(randomization.load_settings(a.randomize))
+    if a.frames is not None:
+        changes["n_frames"] = a.frames
+    profile = with_changes(a.profile, pretrain=changes)
+    report = pretrain_encoder(profile, a.out, init_encoder=a.init, epochs=a.epochs)
+    print(json.dumps({k: v for k, v in report.items() if k not in ("history", "randomize")}))
+
+
+if __name__ == "__main__":
+    main()

@@ -14,28 +14,24 @@ frame is drawn differently (`pretrain.randomize` of the profile, `RandomizeArgs`
   the image's photometry (`jitter_image`: gains, saturation, contrast, brightness, gamma,
   blur, noise).
 
-The MAV flies the world with its distractors as `mavca.pretrain.perturbed_flight` flies the
-corridors (APF-CATF or tracking, AR(1) jerk noise); each frame is then rendered once more by a
-renderer of our own, at the jittered pose and with the episode's look, and its proximity target
-comes from that render's depth, so every target is exact for its image. Only training catalog
-types, `TRAIN_MATERIALS` (and grass or sand as open-field ground) and procedural textures are
-ever drawn: the held-out catalog, materials, barrier kinds and filler, and the FP and PG scenes,
-are only tested on.
+`RandomizedTeleopEnv` flies the world with its distractors (it collides with them), as
+`mavca.pretrain.collect_depth_frames` flies any episode (APF-CATF or tracking, AR(1) jerk
+noise), and draws each frame once, at the jittered pose with the episode's look: image and depth
+come from that one render, so every proximity target is exact for its image. Only training
+catalog types, `TRAIN_MATERIALS` (and grass or sand as open-field ground) and procedural
+textures are ever drawn: the held-out catalog, materials, barrier kinds and filler, and the FP
+and PG scenes, are only tested on.
 
-    images, targets = collect_randomized_frames(profile, n_frames=40_000, seed=0)
-    python -m mavca.randomization --out data/models/cpu/encoder_dr.pt --policy-out ...
+    python -m mavca.pretrain --randomize mavca/profiles/randomize.yaml --out encoder_dr.pt
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
-import json
 import math
 import shutil
 import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import NamedTuple
@@ -43,14 +39,12 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 from scipy import ndimage
-from tqdm.auto import tqdm
 
 from mavca import paper
-from mavca.atomic import atomic_open, write_atomic
-from mavca.baseline import APFCATF
+from mavca.atomic import atomic_open
 from mavca.collide import Collider
 from mavca.envs import TeleopEnv
-from mavca.profiles import Profile, RandomizeArgs, load_profile, with_changes
+from mavca.profiles import RandomizeArgs, with_changes
 from mavca.render import DEFAULT_LIGHTING, Lighting, Renderer
 from mavca.worlds import materials, scenes
 from mavca.worlds.primitives import Primitive, World, rpy_to_matrix
@@ -266,45 +260,6 @@ class RandomizedTeleopEnv(TeleopEnv):
         return {"image": rgb, "state": self._state_vector(), "depth": depth}
 
 
-# --- Collection ------------------------------------------------------------------------------
-
-
-def collect_randomized_frames(
-    profile: Profile, n_frames: int, seed: int, progress: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """(images uint8 (N, H, W, 3), proximity targets (N, rows, cols)) of domain-randomized
-    frames (`pretrain.randomize`), flown as `mavca.pretrain.perturbed_flight`; deterministic in
-    seed."""
-    from mavca.pretrain import depth_targets, perturbed_flight
-
-    pre = profile.pretrain
-    args = pre.randomize
-    if args is None:
-        raise ValueError(f"profile {profile.name!r}: pretrain.randomize is null (off)")
-    rng = np.random.default_rng(seed)
-    h, w = profile.env.image_size
-    images = np.empty((n_frames, h, w, 3), np.uint8)
-    targets = np.empty((n_frames, *pre.grid), np.float32)
-    env = RandomizedTeleopEnv(args, rng, **profile.env.gym_kwargs())
-    apf, i = APFCATF(), 0
-    bar = tqdm(total=n_frames, desc="randomized frames", unit="frame") if progress else None
-    with texture_bank(rng, args) as bank:
-        while i < n_frames:
-            env.next_episode(draw_episode(rng, args, bank))
-            for obs, _ in perturbed_flight(env, rng, pre, apf):
-                images[i] = obs["image"]
-                targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
-                i += 1
-                if i == n_frames:
-                    break
-            if bar is not None:
-                bar.update(i - bar.n)
-    env.close()
-    if bar is not None:
-        bar.close()
-    return images, targets
-
-
 def load_settings(path: str | Path = DEFAULT_SETTINGS) -> RandomizeArgs:
     """The `pretrain.randomize` section stored on its own in a YAML file (checked)."""
     spec = yaml.safe_load(Path(path).read_text())
@@ -313,88 +268,3 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> RandomizeArgs:
 
 def _floats(values) -> tuple[float, ...]:  # noqa: ANN001 (any sequence of numbers)
     return tuple(float(v) for v in values)
-
-
-# --- Command line ----------------------------------------------------------------------------
-
-
-def train_randomized_encoder(
-    profile: Profile,
-    out_path: str | Path,
-    init_encoder: str | Path | None = None,
-    epochs: int | None = None,
-    progress: bool = True,
-) -> dict:
-    """Collect `pretrain.n_frames` randomized frames, fit the encoder (continuing from
-    `init_encoder`, a policy zip or encoder file, if given), save it and its report (.json)."""
-    from mavca.atomic import atomic_path
-    from mavca.policy import load_depth_encoder, save_depth_encoder
-    from mavca.pretrain import fit_depth_encoder
-
-    pre = profile.pretrain
-    t0 = time.time()
-    images, targets = collect_randomized_frames(profile, pre.n_frames, pre.seed, progress)
-    t_data = time.time() - t0
-    encoder = None
-    if init_encoder is not None:
-        if str(init_encoder).endswith(".zip"):
-            from mavca.policy import policy_encoder
-
-            encoder = policy_encoder(init_encoder)
-        else:
-            encoder = load_depth_encoder(init_encoder)
-    encoder, report = fit_depth_encoder(images, targets, profile, progress, encoder=encoder,
-                                        epochs=epochs)  # fmt: skip
-    report.update(
-        data_seconds=round(t_data, 1),
-        seconds=round(time.time() - t0, 1),
-        init_encoder=None if init_encoder is None else str(init_encoder),
-        randomize=dataclasses.asdict(pre.randomize),
-    )
-    out_path = Path(out_path)
-    with atomic_path(out_path) as tmp:
-        save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max,
-                           randomized=True)  # fmt: skip
-    write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
-    return report
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m mavca.randomization",
-        description="Train the depth encoder on domain-randomized frames (and build a policy "
-        "with it).",
-    )
-    parser.add_argument("--profile", default="cpu", help="profile of the image size, the "
-                        "encoder and its fit (default: cpu)")  # fmt: skip
-    parser.add_argument("--randomize", default=str(DEFAULT_SETTINGS),
-                        help="YAML file of the pretrain.randomize section")  # fmt: skip
-    parser.add_argument("--frames", type=int, help="frames to collect (default: the profile's)")
-    parser.add_argument("--epochs", type=int, help="epochs of the fit (default: the profile's)")
-    parser.add_argument("--seed", type=int, help="seed of collection and fit (default: profile)")
-    parser.add_argument("--init", help="continue the fit from this encoder (.pt) or policy's")
-    parser.add_argument("--out", required=True, help="encoder file to write (.pt)")
-    parser.add_argument("--policy", help="a SAC policy zip whose encoder is then replaced...")
-    parser.add_argument("--policy-out", help="... in this copy of it")
-    parser.add_argument("--torch-threads", type=int, default=1)
-    a = parser.parse_args(argv)
-    import torch as th
-
-    th.set_num_threads(a.torch_threads)
-    settings = yaml.safe_load(Path(a.randomize).read_text())
-    changes = {"randomize": settings}
-    if a.frames is not None:
-        changes["n_frames"] = a.frames
-    if a.seed is not None:
-        changes["seed"] = a.seed
-    profile = with_changes(load_profile(a.profile), pretrain=changes)
-    report = train_randomized_encoder(profile, a.out, a.init, a.epochs)
-    print(json.dumps({k: v for k, v in report.items() if k not in ("history", "randomize")}))
-    if a.policy is not None:
-        from mavca.policy import replace_encoder
-
-        replace_encoder(a.policy, a.out, a.policy_out or Path(a.out).with_suffix(".zip"))
-
-
-if __name__ == "__main__":
-    main()

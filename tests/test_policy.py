@@ -358,7 +358,8 @@ def tiny_pretrained_sac(tmp_path, seed: int = 0) -> tuple[SAC, dict]:
 
 
 def test_replace_encoder_swaps_every_frozen_copy_and_nothing_else(tmp_path):
-    from mavca.policy import frozen_encoders, policy_encoder, replace_encoder
+    from mavca.models import replace_encoder
+    from mavca.policy import frozen_encoders, policy_encoder
 
     model, kwargs = tiny_pretrained_sac(tmp_path)
     assert len(frozen_encoders(model)) == 2  # actor = critic, and the target critic's copy
