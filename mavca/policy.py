@@ -410,6 +410,41 @@ class PretrainedEncoderExtractor(_ImageStateExtractor):
             return self.encoder.embed(image)
 
 
+def frozen_encoders(model: Any) -> list[DepthEncoder]:
+    """Every distinct frozen `DepthEncoder` of an SB3 model's policy: the shared one of actor
+    and critic and the target critic's copy (SB3 keeps one there too)."""
+    found: dict[int, DepthEncoder] = {}
+    for module in model.policy.modules():
+        if isinstance(module, PretrainedEncoderExtractor):
+            found.setdefault(id(module.encoder), module.encoder)
+    return list(found.values())
+
+
+def policy_encoder(policy_zip: str | Path) -> DepthEncoder:
+    """A copy of the frozen depth encoder of a saved SAC policy (its actor's)."""
+    from stable_baselines3 import SAC
+
+    model = SAC.load(str(policy_zip), device="cpu")
+    encoder = model.policy.actor.features_extractor.encoder
+    copy = DepthEncoder(
+        encoder.image_hw,
+        grid=encoder.grid,
+        channels=tuple(m.out_channels for m in encoder.conv_layers()),
+        kernels=tuple(m.kernel_size[0] for m in encoder.conv_layers()),
+        strides=tuple(m.stride[0] for m in encoder.conv_layers()),
+        embed_dim=encoder.embed_dim,
+        head=encoder.head_kind,
+    )
+    copy.load_state_dict(encoder.state_dict())
+    return copy.eval()
+
+
+def encoder_architecture(encoder: DepthEncoder) -> tuple:
+    """What must agree for one encoder's weights to serve in place of another's."""
+    shapes = {k: tuple(v.shape) for k, v in encoder.state_dict().items()}
+    return encoder.image_hw, encoder.grid, encoder.head_kind, shapes
+
+
 EXTRACTORS = {
     "resnet34": ResNet34Extractor,
     "compact": CompactCNNExtractor,
