@@ -2,8 +2,8 @@
 `encoder_transfer.py` (seeds from 5·10^6 + 50 000 in each group's block, apart from its
 frames' scenes), one noisy trial per scene at one speed, on worker processes.
 
-    python benchmarks/transfer_flights.py data/models/cpu/policy.zip \\
-        data/models/cpu/policy_dr.zip --groups TU-like FP-like --worlds 10
+    python benchmarks/transfer_flights.py as_trained_2.zip data/models/cpu/policy.zip \\
+        --groups TU-like FP-like --worlds 10
 """
 
 from __future__ import annotations
