@@ -494,16 +494,18 @@ def record_trials(
     out_dir: str | Path,
     policy: Any = None,
     apf_image_size: tuple[int, int] = paper.IMAGE_SIZE,
+    methods: tuple[str, ...] = ("apf", "sac"),
 ) -> Any:
-    """Videos of evaluated trials (rows of `trials`, the results table) in `scenarios` at `v_d`
-    for `seeds`, one MP4 each (`video_path`); returns one row per video, with the re-flown
+    """Videos of evaluated trials (rows of `trials`, the results table) of `methods` in
+    `scenarios` at `v_d` for `seeds`, one MP4 each (`video_path`; the default leaves apf_est
+    out, so that the committed videos stay small); returns one row per video, with the re-flown
     trial's steps and success beside the recorded ones (they agree when the world, the policy
     and the image size are those of the evaluation)."""
     import pandas as pd
 
     rows = []
     for scenario in scenarios:
-        for method in sorted(set(trials.method) & set(evaluation.METHODS)):
+        for method in sorted(set(trials.method) & set(evaluation.METHODS) & set(methods)):
             for seed in seeds:
                 done = trials[
                     (trials.method == method)
