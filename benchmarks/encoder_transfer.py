@@ -32,34 +32,32 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from mavca import perception
 from mavca.atomic import savez_atomic, write_atomic
 from mavca.baseline import APFCATF
 from mavca.envs import TeleopEnv
-from mavca.policy import DepthEncoder, load_depth_encoder, policy_encoder, to_nchw
+from mavca.policy import DepthEncoder, load_depth_encoder, policy_encoder
 from mavca.pretrain import depth_targets, perturbed_flight
 from mavca.profiles import load_profile
-from mavca.worlds import catalog, materials, scenes
+from mavca.worlds import scenes
 from mavca.worlds.primitives import World
-from mavca.worlds.scenarios import heldout_corridor, make_world
+from mavca.worlds.scenarios import heldout_corridor
 
 FIRST_SEED = 5 * 10**6
-NEAR = 0.5  # near cells: true proximity >= 0.5 (depth <= 10 m)
-FAR_FACTOR = 1.5  # a near cell is "false far" when predicted >= 1.5 x farther than it is
 
 
 def _barrier_corridor(seed: int, k: int) -> World:
     if k % 2 == 0:
-        return scenes.corridor(seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, "HB-like",
-                               style=scenes.BARRIERS)  # fmt: skip
+        return perception.group_scene("HB", seed, "HB-like")
     return heldout_corridor(seed, "HB-like", style=scenes.BARRIERS)
 
 
 GROUPS: dict[str, Callable[[int, int], World]] = {
-    "train-like": lambda seed, k: make_world("train", rng=np.random.default_rng(seed)),
-    "TU-like": lambda seed, k: heldout_corridor(seed, "TU-like"),
+    "train-like": lambda seed, k: perception.group_scene("train", seed),
+    "TU-like": lambda seed, k: perception.group_scene("TU", seed, "TU-like"),
     "HB-like": _barrier_corridor,
-    "FP-like": lambda seed, k: scenes.football_pitch(seed),
-    "PG-like": lambda seed, k: scenes.playground(seed),
+    "FP-like": lambda seed, k: perception.group_scene("FP", seed),
+    "PG-like": lambda seed, k: perception.group_scene("PG", seed),
 }
 
 
@@ -93,26 +91,14 @@ def load_encoder(path: str) -> DepthEncoder:
     return (policy_encoder(path) if path.endswith(".zip") else load_depth_encoder(path)).eval()
 
 
-def predict(encoder: DepthEncoder, images: np.ndarray, chunk: int = 512) -> np.ndarray:
-    with th.no_grad():
-        return np.concatenate(
-            [
-                encoder(to_nchw(th.as_tensor(images[k : k + chunk]), False)).numpy()
-                for k in range(0, len(images), chunk)
-            ]
-        )
-
-
 def transfer_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
-    """R^2 against the per-cell mean, near-cell MAE and false-far rate (see the docstring)."""
-    sse = float(((pred - true) ** 2).sum())
-    sst = float(((true - true.mean(axis=0)) ** 2).sum())
-    near = true >= NEAR
-    far = (1.0 - pred[near]) >= FAR_FACTOR * (1.0 - true[near])
+    """R^2 against the per-cell mean, near-cell MAE and false-far rate (`mavca.perception`'s
+    definitions, see the docstring) and the share of near cells."""
+    near = perception.near_cells(true)
     return {
-        "r2": 1.0 - sse / max(sst, 1e-12),
-        "near_mae": float(np.abs(pred[near] - true[near]).mean()) if near.any() else float("nan"),
-        "false_far": float(far.mean()) if near.any() else float("nan"),
+        "r2": perception.proximity_r2(pred, true),
+        "near_mae": perception.masked_mae(pred, true, near),
+        "false_far": perception.false_far_rate(pred, true, near),
         "near_share": float(near.mean()),
     }
 
@@ -144,7 +130,7 @@ def main() -> None:
         encoder = load_encoder(path)
         for g in GROUPS:
             images, true = data[f"{g}/images"], data[f"{g}/targets"]
-            m = transfer_metrics(predict(encoder, images), true)
+            m = transfer_metrics(perception.predict_grids(encoder, images), true)
             rows.append({"encoder": name, "group": g, "frames": len(images), **m})
     header = "| encoder | group | frames | R^2 | near MAE | false-far | near share |"
     print(header + "\n|---|---|---|---|---|---|---|")

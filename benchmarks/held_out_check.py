@@ -33,8 +33,8 @@ from policy_check import fly  # benchmarks/policy_check.py, beside this script
 
 from mavca import paper
 from mavca.evaluation import load_policy
-from mavca.worlds import World, catalog, make_world, materials, scenes
-from mavca.worlds.scenarios import heldout_corridor
+from mavca.perception import group_scene
+from mavca.worlds import World
 
 FIRST_SEED = 10**6 + 10  # past the 10 corridors training once evaluated on (now 2·10^6 on)
 FRESH_SEED = 4 * 10**6  # the fresh scenes of the other groups
@@ -57,18 +57,10 @@ class Ensemble:
 def held_out_world(group: str, k: int) -> World:
     """The k-th held-out scene of a group (see the module docstring)."""
     if group == "train":
-        return make_world("train", rng=np.random.default_rng(FIRST_SEED + k))
-    seed = FRESH_SEED + k
-    if group == "tu":
-        return heldout_corridor(seed, f"tu-like {k}")
-    if group == "hb":
-        train = catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS
-        return scenes.corridor(seed, *train, f"hb-like {k}", style=scenes.BARRIERS)
-    if group == "fp":
-        return scenes.football_pitch(seed)
-    if group == "pg":
-        return scenes.playground(seed)
-    raise ValueError(f"unknown group {group!r}; valid: {GROUPS}")
+        return group_scene("train", FIRST_SEED + k)
+    if group not in GROUPS:
+        raise ValueError(f"unknown group {group!r}; valid: {GROUPS}")
+    return group_scene(group.upper(), FRESH_SEED + k, f"{group}-like {k}")
 
 
 def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:

@@ -196,23 +196,31 @@ def check_flier(name: str) -> str:
     return name
 
 
-def group_world(group: str, k: int):  # noqa: ANN201 (World; imported lazily)
-    """Scene k of a group: a fresh world of that group's generator, seed GROUP_FIRST_SEEDS + k."""
+def group_scene(group: str, seed: int, name: str | None = None):  # noqa: ANN201 (World)
+    """A fresh world of a group's generator from one seed: a training corridor, a TU-style
+    corridor, a football pitch, a playground, or a barrier corridor with the training catalog.
+    Callers pick seeds that no fixed scenario uses."""
     from mavca.worlds import catalog, make_world, materials, scenes
     from mavca.worlds.scenarios import heldout_corridor
 
-    seed = GROUP_FIRST_SEEDS[check_group(group)] + k
+    check_group(group)
+    name = name or f"{group}-like"
     if group == "train":
         return make_world("train", rng=np.random.default_rng(seed))
     if group == "TU":
-        return heldout_corridor(seed, f"TU-like {k}")
+        return heldout_corridor(seed, name)
     if group == "FP":
         return scenes.football_pitch(seed)
     if group == "PG":
         return scenes.playground(seed)
     return scenes.corridor(
-        seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, f"HB-like {k}", style=scenes.BARRIERS
+        seed, catalog.TRAIN_TYPES, materials.TRAIN_MATERIALS, name, style=scenes.BARRIERS
     )
+
+
+def group_world(group: str, k: int):  # noqa: ANN201 (World; imported lazily)
+    """Scene k of a group: a fresh world of that group's generator, seed GROUP_FIRST_SEEDS + k."""
+    return group_scene(group, GROUP_FIRST_SEEDS[check_group(group)] + k, f"{group}-like {k}")
 
 
 def fly_scene(
