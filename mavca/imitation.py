@@ -24,6 +24,7 @@ exported as the usual pixel SAC model (encoder inside), so evaluation is unchang
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -38,7 +39,8 @@ from mavca import stopping
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.pretrain import fit_depth_encoder
-from mavca.profiles import Profile, load_profile
+from mavca.profiles import Profile, RandomizeArgs, load_profile
+from mavca.randomization import RandomizedTeleopEnv, TextureBank, draw_episode, texture_bank
 
 
 def collect(
@@ -55,6 +57,7 @@ def collect(
     beta: float = 1.0,
     expert: dict | None = None,
     keep_frames: bool = False,
+    randomize: RandomizeArgs | None = None,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -66,7 +69,9 @@ def collect(
     a step's next frame is the next step's frame, so only those after an episode's last step
     (and after the collection's) are kept apart (`frame_end`, `end_image`; see `_features`).
     `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
-    defaults).
+    defaults). With `randomize`, every episode is drawn by `mavca.randomization` (a corridor or
+    an open field with distractors, its look; camera and photometric jitter per frame), so that
+    an actor flies, and is labelled, on what its encoder makes of such frames.
     """
     from mavca.policy import load_depth_encoder
     from mavca.pretrain import depth_targets
@@ -82,62 +87,84 @@ def collect(
     out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature")}
     stats = {"episodes": 0, "successes": 0}
     with_frames = actor is None or keep_frames
-    while len(out["action"]) < n_steps:
-        env = TeleopEnv(
-            v_d=float(rng.uniform(*speeds)), image_size=image_size, with_depth=with_frames
-        )
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        expert.reset(info["world"])
-        by_expert = actor is None or rng.random() < beta
-        std, noise = rng.uniform(*noise_std) if actor is None else 0.0, np.zeros(3)
-        feat = (
-            None if actor is None else encode_batch(encoder, obs["image"][None], obs["state"][None])
-        )
-        done = False
-        while not done and len(out["action"]) < n_steps:
-            a_exp = expert.act(obs, info)
-            if actor is None:
-                noise = noise_rho * noise + np.sqrt(1 - noise_rho**2) * rng.normal(0, std, 3)
-                act = np.clip(a_exp + noise, -1, 1).astype(np.float32)
-            elif by_expert:
-                act = a_exp
-            else:
-                with th.no_grad():
-                    act = actor(th.as_tensor(feat)).numpy()[0]
-            next_obs, reward, terminated, truncated, info = env.step(act)
-            done = terminated or truncated
-            last = done or len(out["action"]) + 1 == n_steps
-            for key, value in (
-                ("state", obs["state"]),
-                ("action", a_exp),
-                ("executed", act),
-                ("reward", reward),
-                ("terminated", terminated),
-                ("truncated", truncated),
-                ("next_state", next_obs["state"]),
-            ):
-                out[key].append(value)
-            if with_frames:  # a next frame is the next step's, except where a run of steps ends
-                out["image"].append(obs["image"])
-                out["frame_end"].append(last)
-                if last:
-                    out["end_image"].append(next_obs["image"])
-                    out["end_target"].append(
-                        depth_targets(next_obs["depth"][None], grid, depth_max)[0]
+    with contextlib.ExitStack() as stack:
+        bank = None if randomize is None else stack.enter_context(texture_bank(rng, randomize))
+        while len(out["action"]) < n_steps:
+            env = _episode_env(rng, speeds, image_size, with_frames, randomize, bank)
+            obs, info = env.reset(seed=int(rng.integers(2**31)))
+            expert.reset(info["world"])
+            by_expert = actor is None or rng.random() < beta
+            std, noise = rng.uniform(*noise_std) if actor is None else 0.0, np.zeros(3)
+            feat = (
+                None
+                if actor is None
+                else encode_batch(encoder, obs["image"][None], obs["state"][None])
+            )
+            done = False
+            while not done and len(out["action"]) < n_steps:
+                a_exp = expert.act(obs, info)
+                if actor is None:
+                    noise = noise_rho * noise + np.sqrt(1 - noise_rho**2) * rng.normal(0, std, 3)
+                    act = np.clip(a_exp + noise, -1, 1).astype(np.float32)
+                elif by_expert:
+                    act = a_exp
+                else:
+                    with th.no_grad():
+                        act = actor(th.as_tensor(feat)).numpy()[0]
+                next_obs, reward, terminated, truncated, info = env.step(act)
+                done = terminated or truncated
+                last = done or len(out["action"]) + 1 == n_steps
+                for key, value in (
+                    ("state", obs["state"]),
+                    ("action", a_exp),
+                    ("executed", act),
+                    ("reward", reward),
+                    ("terminated", terminated),
+                    ("truncated", truncated),
+                    ("next_state", next_obs["state"]),
+                ):
+                    out[key].append(value)
+                if with_frames:  # a next frame is the next step's, except where a run of steps ends
+                    out["image"].append(obs["image"])
+                    out["frame_end"].append(last)
+                    if last:
+                        out["end_image"].append(next_obs["image"])
+                        out["end_target"].append(
+                            depth_targets(next_obs["depth"][None], grid, depth_max)[0]
+                        )
+                    out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
+                if actor is not None:
+                    next_feat = encode_batch(
+                        encoder, next_obs["image"][None], next_obs["state"][None]
                     )
-                out["target"].append(depth_targets(obs["depth"][None], grid, depth_max)[0])
-            if actor is not None:
-                next_feat = encode_batch(encoder, next_obs["image"][None], next_obs["state"][None])
-                out["feature"].append(feat[0])
-                out["next_feature"].append(next_feat[0])
-                feat = next_feat
-            obs = next_obs
-        stats["episodes"] += 1
-        stats["successes"] += int(done and not terminated)
-        env.close()
+                    out["feature"].append(feat[0])
+                    out["next_feature"].append(next_feat[0])
+                    feat = next_feat
+                obs = next_obs
+            stats["episodes"] += 1
+            stats["successes"] += int(done and not terminated)
+            env.close()
     arrays = {k: np.asarray(v) for k, v in out.items() if v}
     arrays["stats"] = np.array([stats["episodes"], stats["successes"]])
     return arrays
+
+
+def _episode_env(
+    rng: np.random.Generator,
+    speeds: tuple[float, float],
+    image_size: tuple[int, int],
+    with_depth: bool,
+    randomize: RandomizeArgs | None,
+    bank: TextureBank | None,
+) -> TeleopEnv:
+    """The env of one `collect` episode, v_d ~ U(speeds): a training corridor as the env draws
+    it, or with `randomize` an episode of `mavca.randomization` (its world and look)."""
+    v_d = float(rng.uniform(*speeds))
+    if randomize is None:
+        return TeleopEnv(v_d=v_d, image_size=image_size, with_depth=with_depth)
+    env = RandomizedTeleopEnv(randomize, rng, v_d=v_d, image_size=image_size)
+    env.next_episode(draw_episode(rng, randomize, bank))
+    return env
 
 
 def collect_parallel(n_steps: int, workers: int, seed: int, **kwargs) -> dict[str, np.ndarray]:  # noqa: ANN003

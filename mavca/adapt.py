@@ -1,0 +1,162 @@
+"""Fit a trained student's actor to its own encoder's output: DAgger with the encoder frozen.
+
+The cpu warm start (`mavca.imitation`) fits the actor to the grid of the encoder it trains.
+When that encoder is replaced (the domain-randomized one, `mavca.models.replace_encoder`), the
+actor flies on a grid whose errors it never saw: the heads were fitted to another encoder's
+mistakes. Here the control is trained on the encoder's own output instead, errors included:
+
+1. the expert (`mavca.expert`, privileged, training only) flies perturbed episodes; every frame
+   is encoded by the policy's frozen encoder and labelled with the expert's action;
+2. the actor (starting from the policy's) regresses those labels;
+3. `rounds` DAgger rounds: the actor flies through the encoder (an episode by the expert with
+   probability `warm_start.beta`), the expert labels every state, the data is aggregated and
+   the actor refitted.
+
+With `randomize` (a `RandomizeArgs`, e.g. `mavca/profiles/randomize.yaml`) every episode is
+drawn as the randomized encoder's training frames were: corridors and open fields with
+distractors, random textures, light, background, camera and photometric jitter. The held-out
+catalog, materials and the FP, PG, TU and HB scenes are never drawn. The critic is kept as it
+was (it is not used to fly). Each round's data and fitted actor are written atomically, so an
+interrupted run resumes at the round it stopped in.
+
+    python -m mavca.adapt POLICY.zip --out runs/adapt [--randomize mavca/profiles/randomize.yaml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from mavca.atomic import atomic_path, savez_atomic, write_atomic
+from mavca.imitation import (
+    Actor,
+    collect_demonstrations,
+    collect_kwargs,
+    collect_parallel,
+    fit_actor,
+)
+from mavca.profiles import Profile, RandomizeArgs, load_profile
+
+
+def adapt(
+    policy_path: str | Path,
+    out_dir: str | Path,
+    profile: str | Profile = "cpu",
+    rounds: int = 3,
+    demo_steps: int = 30_000,
+    dagger_steps: int = 15_000,
+    randomize: RandomizeArgs | None = None,
+    seed: int = 0,
+    log=print,  # noqa: ANN001
+) -> dict:
+    """The route of the module docstring; writes out_dir/policy.zip (the policy with its actor
+    refitted) and adapt.json (every round's numbers). Returns that report."""
+    from mavca.evaluation import load_policy
+    from mavca.perception import policy_encoder
+    from mavca.policy import save_depth_encoder
+    from mavca.vecenv import encode_batch
+
+    if rounds < 0 or demo_steps < 1 or dagger_steps < 1:
+        raise ValueError(
+            f"rounds must be >= 0 and the step counts >= 1, got {rounds}, {demo_steps}, "
+            f"{dagger_steps}"
+        )
+    prof = load_profile(profile)
+    ws = prof.warm_start
+    if ws is None:
+        raise ValueError(f"profile {prof.name!r} has no warm_start section (the expert's settings)")
+    th.set_num_threads(prof.torch_threads)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    model = load_policy(str(policy_path))
+    encoder = policy_encoder(model)
+    encoder_path = out / "encoder.pt"
+    save_depth_encoder(encoder, encoder_path)
+    actor = Actor(model.policy.actor)
+    common = dict(collect_kwargs(prof), randomize=randomize)
+    report: dict = {"policy": str(policy_path), "randomize": randomize is not None, "rounds": []}
+    t0 = time.time()
+    features, labels = [], []
+    for r in range(rounds + 1):
+        data_path = out / f"round_{r}.npz"
+        row: dict = {"round": r}
+        if not data_path.exists():
+            if r == 0:
+                flown = collect_demonstrations(prof, demo_steps, ws.workers, seed, **common)
+                feat = encode_batch(encoder, flown["image"], flown["state"])
+            else:
+                flown = collect_parallel(
+                    dagger_steps,
+                    ws.workers,
+                    seed + r,
+                    actor_path=str(out / f"actor_{r - 1}.pt"),
+                    encoder_path=str(encoder_path),
+                    beta=ws.beta,
+                    **common,
+                )
+                feat = flown["feature"]
+            savez_atomic(data_path, feature=feat, action=flown["action"], stats=flown["stats"])
+            del flown
+        with np.load(data_path) as z:
+            features.append(z["feature"])
+            labels.append(z["action"])
+            row.update(episodes=int(z["stats"][0]), successes=int(z["stats"][1]))
+        actor_path = out / f"actor_{r}.pt"
+        if actor_path.exists():
+            actor.load_state_dict(th.load(actor_path, weights_only=False).state_dict())
+        else:
+            losses = fit_actor(
+                actor,
+                np.concatenate(features),
+                np.concatenate(labels),
+                ws.bc_epochs,
+                ws.bc_batch_size,
+                ws.bc_learning_rate,
+                seed=seed + r,
+            )
+            row["bc_loss"] = losses[-1]
+            with atomic_path(actor_path) as tmp:
+                th.save(actor.eval(), tmp)
+        row.update(samples=int(sum(len(a) for a in labels)), seconds=time.time() - t0)
+        report["rounds"].append(row)
+        log(f"[adapt] {row}")
+    with atomic_path(out / "policy.zip") as tmp:
+        model.save(tmp)
+    report["seconds"] = time.time() - t0
+    write_atomic(out / "adapt.json", json.dumps(report, indent=1, default=float))
+    return report
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from mavca.randomization import load_settings
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policy", help="a saved SAC policy (.zip) with a frozen depth encoder")
+    parser.add_argument("--out", required=True, help="folder of the rounds and the new policy")
+    parser.add_argument("--profile", default="cpu", help="its warm_start: expert, BC, speeds")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--demo-steps", type=int, default=30_000)
+    parser.add_argument("--dagger-steps", type=int, default=15_000)
+    parser.add_argument("--randomize", default=None, help="a RandomizeArgs YAML (default: off)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    randomize = load_settings(args.randomize) if args.randomize else None
+    return adapt(
+        args.policy,
+        args.out,
+        args.profile,
+        args.rounds,
+        args.demo_steps,
+        args.dagger_steps,
+        randomize,
+        args.seed,
+    )
+
+
+if __name__ == "__main__":
+    main()

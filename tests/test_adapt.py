@@ -1,0 +1,89 @@
+"""DAgger of a trained student's actor on its own frozen encoder (mavca.adapt)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from test_imitation import _profile  # tests/, on sys.path as pytest runs them
+
+from mavca import imitation
+from mavca.adapt import adapt
+from mavca.envs import TeleopEnv
+from mavca.randomization import load_settings
+from mavca.vecenv import encode_batch
+
+
+@pytest.fixture(scope="module")
+def smoke_policy(tmp_path_factory):
+    """A warm-started smoke policy (pixel SAC with a frozen depth encoder) and its profile."""
+    prof = _profile()  # test_imitation's: the smoke profile with a tiny warm start
+    out = tmp_path_factory.mktemp("warm")
+    imitation.warm_start(prof, out, log=lambda *_: None)
+    return prof, out / "warm_policy.zip"
+
+
+def _params(module: th.nn.Module) -> list[np.ndarray]:
+    return [p.detach().numpy().copy() for p in module.parameters()]
+
+
+@pytest.mark.slow
+def test_adapt_refits_the_actor_only_and_resumes(smoke_policy, tmp_path):
+    prof, policy = smoke_policy
+    before = SAC.load(policy, device="cpu")
+    report = adapt(policy, tmp_path, prof, rounds=1, demo_steps=30, dagger_steps=20, log=print)
+    assert [r["samples"] for r in report["rounds"]] == [30, 50]
+    after = SAC.load(tmp_path / "policy.zip", device="cpu")
+    actor_b, actor_a = before.policy.actor, after.policy.actor
+    changed = [
+        not np.allclose(a, b) for a, b in zip(_params(actor_a.mu), _params(actor_b.mu), strict=True)
+    ]
+    assert any(changed)
+    same = zip(
+        _params(actor_a.features_extractor), _params(actor_b.features_extractor), strict=True
+    )
+    assert all(np.array_equal(a, b) for a, b in same)  # the encoder is frozen
+    same = zip(_params(after.policy.critic), _params(before.policy.critic), strict=True)
+    assert all(np.array_equal(a, b) for a, b in same)
+
+    # the shipped policy flies the fitted actor on the encoder's features
+    env = TeleopEnv(image_size=tuple(prof.env.image_size))
+    obs, _ = env.reset(seed=3)
+    env.close()
+    fitted = th.load(tmp_path / "actor_1.pt", weights_only=False)
+    encoder = actor_a.features_extractor.encoder
+    with th.no_grad():
+        feature = th.as_tensor(encode_batch(encoder, obs["image"][None], obs["state"][None]))
+        expected = fitted(feature).numpy()[0]
+    action, _ = after.predict(obs, deterministic=True)
+    assert np.allclose(action, expected, atol=1e-5)
+
+    # resume: the rounds' data is read back, the fit redone the same way
+    mtime = (tmp_path / "round_1.npz").stat().st_mtime_ns
+    (tmp_path / "actor_1.pt").unlink()
+    (tmp_path / "policy.zip").unlink()
+    adapt(policy, tmp_path, prof, rounds=1, demo_steps=30, dagger_steps=20, log=lambda *_: None)
+    assert (tmp_path / "round_1.npz").stat().st_mtime_ns == mtime
+    again = SAC.load(tmp_path / "policy.zip", device="cpu")
+    same = zip(_params(again.policy.actor.mu), _params(actor_a.mu), strict=True)
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in same)
+
+
+def test_collect_draws_randomized_episodes_when_asked():
+    args = dataclasses.replace(load_settings(), texture_bank=4, plain_fraction=0.0)
+    common = dict(seed=0, n_steps=15, image_size=(36, 64), grid=(4, 8), depth_max=20.0)
+    plain = imitation.collect(**common, speeds=(2.0, 2.0))
+    drawn = imitation.collect(**common, speeds=(2.0, 2.0), randomize=args)
+    assert len(drawn["action"]) == 15 and drawn["image"].shape == plain["image"].shape
+    assert not np.array_equal(plain["image"], drawn["image"])
+    assert np.all(np.abs(drawn["action"]) <= 1.0)
+
+
+def test_adapt_refuses_bad_counts(tmp_path):
+    with pytest.raises(ValueError, match="rounds must be >= 0"):
+        adapt("missing.zip", tmp_path, "smoke", rounds=-1)
+    with pytest.raises(ValueError, match="step counts >= 1"):
+        adapt("missing.zip", tmp_path, "smoke", demo_steps=0)
