@@ -57,8 +57,7 @@ def adapt(
     """The route of the module docstring; writes out_dir/policy.zip (the policy with its actor
     refitted) and adapt.json (every round's numbers). Returns that report."""
     from mavca.evaluation import load_policy
-    from mavca.perception import policy_encoder
-    from mavca.policy import save_depth_encoder
+    from mavca.policy import policy_encoder, save_depth_encoder
     from mavca.vecenv import encode_batch
 
     if rounds < 0 or demo_steps < 1 or dagger_steps < 1:

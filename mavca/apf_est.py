@@ -41,7 +41,7 @@ import torch as th
 
 from mavca import paper
 from mavca.baseline import APFCATF
-from mavca.policy import DepthEncoder, to_nchw
+from mavca.policy import DepthEncoder, policy_encoder, to_nchw
 
 DEPTH_MAX = 20.0  # [m] depth at proximity 0: the encoder's training range (profile depth_max)
 
@@ -67,19 +67,6 @@ def proximity_to_depth(
     depth = depth_max * (1.0 - np.clip(p, 0.0, 1.0))
     depth = np.where(p <= 0.0, far, np.maximum(depth, paper.CAMERA_NEAR))
     return np.repeat(np.repeat(depth, h // rows, axis=0), w // cols, axis=1).astype(np.float32)
-
-
-def policy_encoder(model: Any) -> DepthEncoder:
-    """The frozen `DepthEncoder` of an SB3 policy with a pretrained-encoder extractor, or
-    ValueError (an end-to-end image policy has no proximity grid to read)."""
-    extractor = getattr(model.policy.actor, "features_extractor", None)
-    encoder = getattr(extractor, "encoder", None)
-    if not isinstance(encoder, DepthEncoder):
-        raise ValueError(
-            "apf_est needs a policy with a frozen depth encoder (extractor 'pretrained'), "
-            f"got extractor {type(extractor).__name__}"
-        )
-    return encoder
 
 
 class EstimatedDepthAPF:

@@ -631,7 +631,7 @@ def run_grid(
             raise ValueError(f"image_size {tuple(image_size)} does not match the policy's {size}")
         policy_path = str(policy) if isinstance(policy, str | os.PathLike) else None
         if "apf_est" in methods:
-            from mavca.apf_est import policy_encoder
+            from mavca.policy import policy_encoder
 
             policy_encoder(model)  # an end-to-end image policy fails here, not in a worker
     sizes = {"apf": tuple(image_size) if image_size is not None else paper.IMAGE_SIZE}

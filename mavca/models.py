@@ -5,8 +5,8 @@ A shipped model folder holds `policy.zip` (an SB3 SAC model that takes the RGB f
 policy whose frozen encoder SB3 stores twice), `profile.yaml` (the profile it was trained
 with), `progress.csv` (SB3's training log), `eval.csv` (held-out evaluations during training)
 and `info.json` (seed, steps, wall time, the commit it was trained at, which checkpoint was
-shipped). `replace_encoder` writes a copy of a policy with another frozen depth encoder (the shipped cpu
-policies carry the domain-randomized one that way, docs/training.md).
+shipped). `replace_encoder` writes a copy of a policy with another frozen depth encoder (the
+shipped cpu policies carry the domain-randomized one that way, docs/training.md).
 """
 
 from __future__ import annotations

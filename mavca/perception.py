@@ -303,20 +303,6 @@ def collect_group(
 # --- The encoder -----------------------------------------------------------------------------
 
 
-def policy_encoder(model: Any):  # noqa: ANN201 (DepthEncoder; torch imported lazily)
-    """The frozen `DepthEncoder` inside a saved SB3 policy (extractor "pretrained")."""
-    from mavca.policy import DepthEncoder
-
-    encoder = getattr(model.policy.actor.features_extractor, "encoder", None)
-    if not isinstance(encoder, DepthEncoder):
-        extractor = type(model.policy.actor.features_extractor).__name__
-        raise ValueError(
-            f"the policy's features extractor {extractor} holds no DepthEncoder; the benchmark "
-            "needs a policy of extractor 'pretrained' (or give --encoder)"
-        )
-    return encoder.eval()
-
-
 def predict_grids(encoder: Any, images: np.ndarray, chunk: int = 512) -> np.ndarray:
     """The encoder's proximity grids (N, rows, cols) for HWC uint8 images. Its forward pass:
     for head "grid" that is the embedding the policy reads; head "linear" has its own read-out."""
@@ -616,6 +602,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     model = None
     if args.policy:
         from mavca.evaluation import load_policy, policy_fingerprint
+        from mavca.policy import policy_encoder
 
         model = load_policy(args.policy)
         encoder = policy_encoder(model)

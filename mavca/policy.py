@@ -420,23 +420,22 @@ def frozen_encoders(model: Any) -> list[DepthEncoder]:
     return list(found.values())
 
 
-def policy_encoder(policy_zip: str | Path) -> DepthEncoder:
-    """A copy of the frozen depth encoder of a saved SAC policy (its actor's)."""
-    from stable_baselines3 import SAC
+def policy_encoder(policy: str | Path | Any) -> DepthEncoder:
+    """The frozen depth encoder of an SB3 policy (its actor's), the policy given as a model or a
+    saved .zip; ValueError for a policy without one (an end-to-end image policy has no
+    proximity grid to read)."""
+    if isinstance(policy, str | Path):
+        from stable_baselines3 import SAC
 
-    model = SAC.load(str(policy_zip), device="cpu")
-    encoder = model.policy.actor.features_extractor.encoder
-    copy = DepthEncoder(
-        encoder.image_hw,
-        grid=encoder.grid,
-        channels=tuple(m.out_channels for m in encoder.conv_layers()),
-        kernels=tuple(m.kernel_size[0] for m in encoder.conv_layers()),
-        strides=tuple(m.stride[0] for m in encoder.conv_layers()),
-        embed_dim=encoder.embed_dim,
-        head=encoder.head_kind,
-    )
-    copy.load_state_dict(encoder.state_dict())
-    return copy.eval()
+        policy = SAC.load(str(policy), device="cpu")
+    extractor = getattr(policy.policy.actor, "features_extractor", None)
+    encoder = getattr(extractor, "encoder", None)
+    if not isinstance(encoder, DepthEncoder):
+        raise ValueError(
+            f"the policy's features extractor {type(extractor).__name__} holds no DepthEncoder: "
+            "this needs a policy with a frozen depth encoder (extractor 'pretrained')"
+        )
+    return encoder.eval()
 
 
 def encoder_architecture(encoder: DepthEncoder) -> tuple:

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from mavca import perception
-from mavca.policy import DepthEncoder, save_depth_encoder
+from mavca.policy import DepthEncoder, policy_encoder, save_depth_encoder
 
 
 def test_depth_of_inverts_the_proximity_and_clips_it():
@@ -95,7 +95,7 @@ def test_bad_names_are_value_errors_naming_the_valid_ones():
         perception.check_flier("apf")
     not_pretrained = SimpleNamespace(actor=SimpleNamespace(features_extractor=object()))
     with pytest.raises(ValueError, match="DepthEncoder"):
-        perception.policy_encoder(SimpleNamespace(policy=not_pretrained))
+        policy_encoder(SimpleNamespace(policy=not_pretrained))
 
 
 def test_bad_arguments_are_argparse_errors_or_one_line_value_errors(tmp_path, capsys):
@@ -131,7 +131,7 @@ def test_the_shipped_policy_flies_its_own_frames_and_holds_a_9_by_16_encoder():
     from mavca.evaluation import load_policy
 
     model = load_policy(Path(__file__).resolve().parents[1] / "data/models/cpu/policy.zip")
-    encoder = perception.policy_encoder(model)
+    encoder = policy_encoder(model)
     assert encoder.grid == (9, 16) and encoder.image_hw == (36, 64)
     data = perception.collect_group(
         "PG", "policy", 2, 1, encoder.image_hw, encoder.grid, steps_per_scene=4, model=model
