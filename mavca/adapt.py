@@ -47,28 +47,32 @@ def adapt(
     policy_path: str | Path,
     out_dir: str | Path,
     profile: str | Profile = "cpu",
-    rounds: int = 3,
-    demo_steps: int = 30_000,
-    dagger_steps: int = 15_000,
+    rounds: int | None = None,
+    demo_steps: int | None = None,
+    dagger_steps: int | None = None,
     randomize: RandomizeArgs | None = None,
     seed: int = 0,
     log=print,  # noqa: ANN001
 ) -> dict:
     """The route of the module docstring; writes out_dir/policy.zip (the policy with its actor
-    refitted) and adapt.json (every round's numbers). Returns that report."""
+    refitted) and adapt.json (every round's numbers). Returns that report. The sizes left None
+    are the profile's warm start's (`dagger_rounds`, `demo_steps`, `dagger_steps`)."""
     from mavca.evaluation import load_policy
     from mavca.policy import policy_encoder, save_depth_encoder
     from mavca.vecenv import encode_batch
 
+    prof = load_profile(profile)
+    ws = prof.warm_start
+    if ws is None:
+        raise ValueError(f"profile {prof.name!r} has no warm_start section (the expert's settings)")
+    rounds = ws.dagger_rounds if rounds is None else rounds
+    demo_steps = ws.demo_steps if demo_steps is None else demo_steps
+    dagger_steps = ws.dagger_steps if dagger_steps is None else dagger_steps
     if rounds < 0 or demo_steps < 1 or dagger_steps < 1:
         raise ValueError(
             f"rounds must be >= 0 and the step counts >= 1, got {rounds}, {demo_steps}, "
             f"{dagger_steps}"
         )
-    prof = load_profile(profile)
-    ws = prof.warm_start
-    if ws is None:
-        raise ValueError(f"profile {prof.name!r} has no warm_start section (the expert's settings)")
     th.set_num_threads(prof.torch_threads)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,7 +82,13 @@ def adapt(
     save_depth_encoder(encoder, encoder_path)
     actor = Actor(model.policy.actor)
     common = dict(collect_kwargs(prof), randomize=randomize)
-    report: dict = {"policy": str(policy_path), "randomize": randomize is not None, "rounds": []}
+    report: dict = {
+        "policy": str(policy_path),
+        "randomize": randomize is not None,
+        "demo_steps": demo_steps,
+        "dagger_steps": dagger_steps,
+        "rounds": [],
+    }
     t0 = time.time()
     features, labels = [], []
     for r in range(rounds + 1):
@@ -138,9 +148,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("policy", help="a saved SAC policy (.zip) with a frozen depth encoder")
     parser.add_argument("--out", required=True, help="folder of the rounds and the new policy")
     parser.add_argument("--profile", default="cpu", help="its warm_start: expert, BC, speeds")
-    parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--demo-steps", type=int, default=30_000)
-    parser.add_argument("--dagger-steps", type=int, default=15_000)
+    parser.add_argument("--rounds", type=int, default=None, help="default: the profile's")
+    parser.add_argument("--demo-steps", type=int, default=None, help="default: the profile's")
+    parser.add_argument("--dagger-steps", type=int, default=None, help="default: the profile's")
     parser.add_argument("--randomize", default=None, help="a RandomizeArgs YAML (default: off)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)

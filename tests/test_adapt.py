@@ -83,7 +83,10 @@ def test_collect_draws_randomized_episodes_when_asked():
 
 
 def test_adapt_refuses_bad_counts(tmp_path):
+    prof = _profile()
     with pytest.raises(ValueError, match="rounds must be >= 0"):
-        adapt("missing.zip", tmp_path, "smoke", rounds=-1)
+        adapt("missing.zip", tmp_path, prof, rounds=-1)
     with pytest.raises(ValueError, match="step counts >= 1"):
-        adapt("missing.zip", tmp_path, "smoke", demo_steps=0)
+        adapt("missing.zip", tmp_path, prof, demo_steps=0)
+    with pytest.raises(ValueError, match="no warm_start section"):
+        adapt("missing.zip", tmp_path, "smoke")
