@@ -17,7 +17,8 @@ drawn as the randomized encoder's training frames were: corridors and open field
 distractors, random textures, light, background, camera and photometric jitter. The held-out
 catalog, materials and the FP, PG, TU and HB scenes are never drawn. The critic is kept as it
 was (it is not used to fly). Each round's data and fitted actor are written atomically, so an
-interrupted run resumes at the round it stopped in.
+interrupted run resumes at the round it stopped in. `--with` adds the rounds of other runs on
+the same encoder to every fit (with `--demo-steps 0 --rounds 0`: a fit on them alone).
 
     python -m mavca.adapt POLICY.zip --out runs/adapt [--randomize mavca/profiles/randomize.yaml]
 """
@@ -25,8 +26,10 @@ interrupted run resumes at the round it stopped in.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +55,14 @@ def adapt(
     dagger_steps: int | None = None,
     randomize: RandomizeArgs | None = None,
     seed: int = 0,
+    extra: Sequence[str | Path] = (),
     log=print,  # noqa: ANN001
 ) -> dict:
     """The route of the module docstring; writes out_dir/policy.zip (the policy with its actor
     refitted) and adapt.json (every round's numbers). Returns that report. The sizes left None
-    are the profile's warm start's (`dagger_rounds`, `demo_steps`, `dagger_steps`)."""
+    are the profile's warm start's (`dagger_rounds`, `demo_steps`, `dagger_steps`). `extra`:
+    round files of other runs on the same encoder (checked), aggregated into every fit; with
+    them `demo_steps` may be 0 (no demonstrations of this run's own)."""
     from mavca.evaluation import load_policy
     from mavca.policy import policy_encoder, save_depth_encoder
     from mavca.vecenv import encode_batch
@@ -68,10 +74,10 @@ def adapt(
     rounds = ws.dagger_rounds if rounds is None else rounds
     demo_steps = ws.demo_steps if demo_steps is None else demo_steps
     dagger_steps = ws.dagger_steps if dagger_steps is None else dagger_steps
-    if rounds < 0 or demo_steps < 1 or dagger_steps < 1:
+    if rounds < 0 or demo_steps < (0 if extra else 1) or dagger_steps < 1:
         raise ValueError(
-            f"rounds must be >= 0 and the step counts >= 1, got {rounds}, {demo_steps}, "
-            f"{dagger_steps}"
+            f"rounds must be >= 0 and the step counts >= 1 (demo_steps >= 0 with extra rounds), "
+            f"got {rounds}, {demo_steps}, {dagger_steps}"
         )
     th.set_num_threads(prof.torch_threads)
     out = Path(out_dir)
@@ -80,6 +86,7 @@ def adapt(
     encoder = policy_encoder(model)
     encoder_path = out / "encoder.pt"
     save_depth_encoder(encoder, encoder_path)
+    fingerprint = encoder_fingerprint(encoder)
     actor = Actor(model.policy.actor)
     common = dict(collect_kwargs(prof), randomize=randomize)
     report: dict = {
@@ -91,11 +98,19 @@ def adapt(
     }
     t0 = time.time()
     features, labels = [], []
+    for path in extra:
+        feature, action = _read_round(path, fingerprint)
+        features.append(feature)
+        labels.append(action)
+    report["extra"] = {str(p): len(a) for p, a in zip(extra, labels, strict=True)}
     for r in range(rounds + 1):
         data_path = out / f"round_{r}.npz"
         row: dict = {"round": r}
         if not data_path.exists():
-            if r == 0:
+            if r == 0 and demo_steps == 0:
+                flown = {"action": np.zeros((0, 3), np.float32), "stats": np.zeros(2, int)}
+                feat = np.zeros((0, features[0].shape[1]), np.float32)
+            elif r == 0:
                 flown = collect_demonstrations(prof, demo_steps, ws.workers, seed, **common)
                 feat = encode_batch(encoder, flown["image"], flown["state"])
             else:
@@ -109,11 +124,18 @@ def adapt(
                     **common,
                 )
                 feat = flown["feature"]
-            savez_atomic(data_path, feature=feat, action=flown["action"], stats=flown["stats"])
+            savez_atomic(
+                data_path,
+                feature=feat,
+                action=flown["action"],
+                stats=flown["stats"],
+                encoder=np.array(fingerprint),
+            )
             del flown
+        feature, action = _read_round(data_path, fingerprint)
+        features.append(feature)
+        labels.append(action)
         with np.load(data_path) as z:
-            features.append(z["feature"])
-            labels.append(z["action"])
             row.update(episodes=int(z["stats"][0]), successes=int(z["stats"][1]))
         actor_path = out / f"actor_{r}.pt"
         if actor_path.exists():
@@ -141,6 +163,26 @@ def adapt(
     return report
 
 
+def encoder_fingerprint(encoder: th.nn.Module) -> str:
+    """A short hash of an encoder's weights: rounds encoded by another encoder do not mix."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(encoder.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().numpy().tobytes())
+    return digest.hexdigest()[:12]
+
+
+def _read_round(path: str | Path, fingerprint: str) -> tuple[np.ndarray, np.ndarray]:
+    """(features, expert labels) of a round file, if its features are this encoder's."""
+    with np.load(path) as z:
+        made_by = str(z["encoder"]) if "encoder" in z.files else None
+        if made_by != fingerprint:
+            raise ValueError(
+                f"{path} was encoded by encoder {made_by}, not this policy's {fingerprint}"
+            )
+        return z["feature"], z["action"]
+
+
 def main(argv: list[str] | None = None) -> dict:
     from mavca.randomization import load_settings
 
@@ -153,6 +195,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--dagger-steps", type=int, default=None, help="default: the profile's")
     parser.add_argument("--randomize", default=None, help="a RandomizeArgs YAML (default: off)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--with", dest="extra", nargs="+", default=[], help="round files of other runs to add"
+    )
     args = parser.parse_args(argv)
     randomize = load_settings(args.randomize) if args.randomize else None
     return adapt(
@@ -164,6 +209,7 @@ def main(argv: list[str] | None = None) -> dict:
         args.dagger_steps,
         randomize,
         args.seed,
+        args.extra,
     )
 
 

@@ -71,6 +71,16 @@ def test_adapt_refits_the_actor_only_and_resumes(smoke_policy, tmp_path):
     same = zip(_params(again.policy.actor.mu), _params(actor_a.mu), strict=True)
     assert all(np.allclose(a, b, atol=1e-6) for a, b in same)
 
+    # another run's rounds join the fit; a round of another encoder is refused
+    rounds = [tmp_path / "round_0.npz", tmp_path / "round_1.npz"]
+    union = adapt(policy, tmp_path / "union", prof, rounds=0, demo_steps=0, extra=rounds)
+    assert union["rounds"][0]["samples"] == 50
+    with np.load(rounds[0]) as z:
+        foreign = dict(z, encoder=np.array("0123456789ab"))
+    np.savez(tmp_path / "foreign.npz", **foreign)
+    with pytest.raises(ValueError, match="encoded by encoder 0123456789ab"):
+        adapt(policy, tmp_path / "no", prof, demo_steps=0, extra=[tmp_path / "foreign.npz"])
+
 
 def test_collect_draws_randomized_episodes_when_asked():
     args = dataclasses.replace(load_settings(), texture_bank=4, plain_fraction=0.0)
