@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -231,25 +231,40 @@ def fly_scene(
     n_steps: int = STEPS_PER_SCENE,
     model: Any = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(images (n, H, W, 3) uint8, depth (n, H, W) m) of n_steps frames flown in `world`:
-    episodes of at most n_steps each, at v_d drawn from the evaluation's speeds, with the
-    evaluation's start offset and jerk noise, until n_steps frames are seen."""
-    from mavca.baseline import APFCATF, tracking_action
+    """(images (n, H, W, 3) uint8, depth (n, H, W) m) of n_steps frames flown in `world` by
+    `scene_flight`, in a TeleopEnv of that image size."""
     from mavca.envs import TeleopEnv
 
-    check_flier(flier)
     env = TeleopEnv(world=world, image_size=tuple(image_size), with_depth=True)
-    apf = APFCATF()
-    images, depths = [], []
-    while len(images) < n_steps:
+    frames = list(scene_flight(env, flier, rng, n_steps, model))
+    env.close()
+    return np.stack([o["image"] for o in frames]), np.stack([o["depth"] for o in frames])
+
+
+def scene_flight(
+    env: Any,
+    flier: str,
+    rng: np.random.Generator,
+    n_steps: int = STEPS_PER_SCENE,
+    model: Any = None,
+) -> Iterator[dict[str, np.ndarray]]:
+    """The observations of n_steps frames flown in a with-depth env's world: episodes of at
+    most n_steps each, at v_d drawn from the evaluation's speeds, with the evaluation's start
+    offset and jerk noise, until n_steps frames are seen. Draws from rng as `fly_scene` does
+    when iterated to the end."""
+    from mavca.baseline import APFCATF, tracking_action
+
+    check_flier(flier)
+    apf, seen = APFCATF(), 0
+    while seen < n_steps:
         v_d = float(rng.choice(paper.EVAL_SPEEDS))
         obs, info = env.reset(seed=int(rng.integers(2**31)), options={"v_d": v_d})
         use_apf = rng.random() < APF_FRACTION
         sigma, noise = rng.uniform(*NOISE_STD), np.zeros(3)
         done = False
-        while not done and len(images) < n_steps:
-            images.append(obs["image"])
-            depths.append(obs["depth"])
+        while not done and seen < n_steps:
+            yield obs
+            seen += 1
             if flier == "policy":
                 action, _ = model.predict(
                     {"image": obs["image"], "state": obs["state"]}, deterministic=True
@@ -261,8 +276,18 @@ def fly_scene(
                 action = np.clip(base + noise, -1.0, 1.0).astype(np.float32)
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-    env.close()
-    return np.stack(images), np.stack(depths)
+
+
+def scene_rng(seed: int, flier: str, group: str, k: int) -> np.random.Generator:
+    """The generator of scene k's flights and frame draws: seeded by (seed, flier, scene seed),
+    so a scene's frames do not depend on how many scenes or groups are asked for."""
+    return np.random.default_rng((seed, FLIERS.index(flier), GROUP_FIRST_SEEDS[group] + k))
+
+
+def frames_per_scene(n_frames: int, n_scenes: int) -> np.ndarray:
+    """n_frames split evenly over n_scenes, the first scenes taking the remainder."""
+    first_scenes = np.arange(n_scenes) < n_frames % n_scenes
+    return np.full(n_scenes, n_frames // n_scenes) + first_scenes
 
 
 def collect_group(
@@ -282,11 +307,9 @@ def collect_group(
     scene's flights do not depend on how many scenes or groups are asked for."""
     from mavca.pretrain import depth_targets
 
-    first_scenes = np.arange(n_scenes) < n_frames % n_scenes
-    per_scene = np.full(n_scenes, n_frames // n_scenes) + first_scenes
     images, targets, scene = [], [], []
-    for k, n in enumerate(per_scene):
-        rng = np.random.default_rng((seed, FLIERS.index(flier), GROUP_FIRST_SEEDS[group] + k))
+    for k, n in enumerate(frames_per_scene(n_frames, n_scenes)):
+        rng = scene_rng(seed, flier, group, k)
         world = group_world(group, k)
         rgb, depth = fly_scene(world, flier, rng, image_size, steps_per_scene, model)
         keep = np.sort(rng.choice(len(rgb), size=min(n, len(rgb)), replace=False))
