@@ -47,8 +47,6 @@ from mavca.policy import DepthEncoder, load_depth_encoder, save_depth_encoder, t
 from mavca.profiles import Profile, with_changes  # noqa: E402
 
 AREA = "-area"  # suffix of the variant fitted on area-downsampled frames
-METRICS = ("r2", "mse", "near_mae", "near_bias", "false_far", "thin_mae", "thin_false_far",
-           "false_near")  # fmt: skip
 
 
 # --- Stages ----------------------------------------------------------------------------------
@@ -86,7 +84,8 @@ def fit_variant(
     name: str, profile: Profile, images: np.ndarray, targets: np.ndarray, work: Path
 ) -> tuple[DepthEncoder, dict]:
     """The variant's encoder and fit report (val R^2, CPU seconds), fitted once and cached.
-    Weights are channels-last during the fit (30 % faster on one thread, same maths)."""
+    Weights are channels-last during the fit (30 % faster on one thread; the same
+    model, float rounding aside)."""
     path, report_path = work / f"encoder_{name}.pt", work / f"encoder_{name}.json"
     key = {
         "n_frames": len(images),
@@ -273,7 +272,8 @@ def figure(table: pd.DataFrame):  # noqa: ANN201 (Figure)
                 shown = np.maximum(shown, perception.R2_FLOOR)
             ax.bar(x, shown, width, yerr=errors, capsize=1.5, label=variant, color=colours[v])
         if column == "r2":
-            ax.set_ylim(perception.R2_FLOOR, 1.0)
+            lowest = np.nanmin(main[column].to_numpy(float))
+            ax.set_ylim(max(perception.R2_FLOOR, min(0.0, lowest)), 1.0)
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_xticks(np.arange(len(groups)), groups)
         ax.set_title(title, fontsize=9)
@@ -286,7 +286,8 @@ def figure(table: pd.DataFrame):  # noqa: ANN201 (Figure)
         values = costs[column].to_numpy(float)
         ax.bar(np.arange(len(variants)), values, 0.6, color=colours)
         for x, value in enumerate(values):
-            ax.text(x, value, f"{value:.3g}", ha="center", va="bottom", fontsize=7)
+            label = f"{value:.0f}" if value >= 100 else f"{value:.3g}"
+            ax.text(x, value, label, ha="center", va="bottom", fontsize=7)
         ax.set_xticks(np.arange(len(variants)), variants, fontsize=7)
         ax.set_title(title, fontsize=9)
         ax.tick_params(labelsize=8)
