@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -55,6 +56,7 @@ DISTRACTOR_KINDS = ("box", "cylinder", "sphere")
 DISTRACTOR_TOP = 8.0  # distractor centres lie at most this far above the floor [m]
 LUMA = np.array([0.299, 0.587, 0.114])  # ITU-R 601 weights: grey of an RGB image
 JITTER_CLIP = 2.0  # camera jitter is clipped at this many standard deviations
+BANK_PREFIX = "mavca_textures_"  # a texture bank's folder: <tmp>/mavca_textures_<pid>_<random>
 
 
 # --- Textures --------------------------------------------------------------------------------
@@ -66,7 +68,8 @@ class TextureBank:
     materials recoloured (hue, saturation, brightness). Deterministic in rng."""
 
     def __init__(self, rng: np.random.Generator, args: RandomizeArgs) -> None:
-        self.folder = Path(tempfile.mkdtemp(prefix="mavca_textures_"))
+        remove_orphan_banks()
+        self.folder = Path(tempfile.mkdtemp(prefix=f"{BANK_PREFIX}{os.getpid()}_"))
         self.paths: list[str] = []
         self.sources: list[str] = []  # per texture: "procedural" or the material recoloured
         n_procedural = int(round(args.procedural_fraction * args.texture_bank))
@@ -95,6 +98,18 @@ class TextureBank:
 
     def close(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def remove_orphan_banks(folder: str | Path | None = None) -> list[Path]:
+    """Remove the texture banks whose process has ended (a pool worker killed by SIGKILL when
+    its run stopped runs no clean-up); returns what was removed."""
+    removed = []
+    for path in Path(folder or tempfile.gettempdir()).glob(f"{BANK_PREFIX}*_*"):
+        pid = path.name[len(BANK_PREFIX) :].split("_", 1)[0]
+        if pid.isdigit() and not Path(f"/proc/{pid}").exists():
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
 
 
 @contextlib.contextmanager

@@ -3,6 +3,7 @@ pose, nothing held out ever drawn, the open field, the renderer's look options a
 settings' checks."""
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -195,3 +196,20 @@ def test_settings_are_checked(change, match):
     settings = {**dataclasses.asdict(SETTINGS), **change}
     with pytest.raises(ValueError, match=match):
         with_changes("cpu", pretrain={"randomize": settings})
+
+
+def test_texture_banks_of_ended_processes_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    from mavca.randomization import BANK_PREFIX, remove_orphan_banks
+
+    ended = subprocess.Popen([sys.executable, "-c", "pass"])
+    ended.wait()
+    dead = tmp_path / f"{BANK_PREFIX}{ended.pid}_abc"
+    alive = tmp_path / f"{BANK_PREFIX}{os.getpid()}_def"
+    other = tmp_path / "mavca_textures_notapid"
+    for folder in (dead, alive, other):
+        folder.mkdir()
+    assert remove_orphan_banks(tmp_path) == [dead]
+    assert not dead.exists() and alive.exists() and other.exists()
