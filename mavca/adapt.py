@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,6 +44,7 @@ from mavca.imitation import (
     collect_parallel,
     fit_actor,
 )
+from mavca.models import copy_compressed
 from mavca.profiles import Profile, RandomizeArgs, load_profile
 
 
@@ -156,8 +158,9 @@ def adapt(
         row.update(samples=int(sum(len(a) for a in labels)), seconds=time.time() - t0)
         report["rounds"].append(row)
         log(f"[adapt] {row}")
-    with atomic_path(out / "policy.zip") as tmp:
-        model.save(tmp)
+    with tempfile.TemporaryDirectory() as folder:  # SB3 stores members uncompressed
+        model.save(Path(folder) / "policy.zip")
+        copy_compressed(Path(folder) / "policy.zip", out / "policy.zip")
     report["seconds"] = time.time() - t0
     write_atomic(out / "adapt.json", json.dumps(report, indent=1, default=float))
     return report

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import zipfile
 
 import numpy as np
 import pytest
@@ -37,6 +38,8 @@ def test_adapt_refits_the_actor_only_and_resumes(smoke_policy, tmp_path):
     report = adapt(policy, tmp_path, prof, rounds=1, demo_steps=30, dagger_steps=20, log=print)
     assert [r["samples"] for r in report["rounds"]] == [30, 50]
     after = SAC.load(tmp_path / "policy.zip", device="cpu")
+    with zipfile.ZipFile(tmp_path / "policy.zip") as z:  # compressed as shipped policies are
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_LZMA}
     actor_b, actor_a = before.policy.actor, after.policy.actor
     changed = [
         not np.allclose(a, b) for a, b in zip(_params(actor_a.mu), _params(actor_b.mu), strict=True)
