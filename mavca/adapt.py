@@ -26,9 +26,7 @@ the same encoder to every fit (with `--demo-steps 0 --rounds 0`: a fit on them a
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,7 +42,7 @@ from mavca.imitation import (
     collect_parallel,
     fit_actor,
 )
-from mavca.models import copy_compressed
+from mavca.models import save_compressed
 from mavca.profiles import Profile, RandomizeArgs, load_profile
 
 
@@ -65,7 +63,7 @@ def adapt(
     are the profile's warm start's (`dagger_rounds`, `demo_steps`, `dagger_steps`). `extra`:
     round files of other runs on the same encoder (checked), aggregated into every fit; with
     them `demo_steps` may be 0 (no demonstrations of this run's own)."""
-    from mavca.evaluation import load_policy
+    from mavca.evaluation import load_policy, weights_fingerprint
     from mavca.policy import policy_encoder, save_depth_encoder
     from mavca.vecenv import encode_batch
 
@@ -88,7 +86,7 @@ def adapt(
     encoder = policy_encoder(model)
     encoder_path = out / "encoder.pt"
     save_depth_encoder(encoder, encoder_path)
-    fingerprint = encoder_fingerprint(encoder)
+    fingerprint = weights_fingerprint(encoder)  # rounds of another encoder do not mix
     actor = Actor(model.policy.actor)
     common = dict(collect_kwargs(prof), randomize=randomize)
     report: dict = {
@@ -101,7 +99,7 @@ def adapt(
     t0 = time.time()
     features, labels = [], []
     for path in extra:
-        feature, action = _read_round(path, fingerprint)
+        feature, action, _ = _read_round(path, fingerprint)
         features.append(feature)
         labels.append(action)
     report["extra"] = {str(p): len(a) for p, a in zip(extra, labels, strict=True)}
@@ -134,11 +132,10 @@ def adapt(
                 encoder=np.array(fingerprint),
             )
             del flown
-        feature, action = _read_round(data_path, fingerprint)
+        feature, action, stats = _read_round(data_path, fingerprint)
         features.append(feature)
         labels.append(action)
-        with np.load(data_path) as z:
-            row.update(episodes=int(z["stats"][0]), successes=int(z["stats"][1]))
+        row.update(episodes=int(stats[0]), successes=int(stats[1]))
         actor_path = out / f"actor_{r}.pt"
         if actor_path.exists():
             actor.load_state_dict(th.load(actor_path, weights_only=False).state_dict())
@@ -158,32 +155,22 @@ def adapt(
         row.update(samples=int(sum(len(a) for a in labels)), seconds=time.time() - t0)
         report["rounds"].append(row)
         log(f"[adapt] {row}")
-    with tempfile.TemporaryDirectory() as folder:  # SB3 stores members uncompressed
-        model.save(Path(folder) / "policy.zip")
-        copy_compressed(Path(folder) / "policy.zip", out / "policy.zip")
+    save_compressed(model, out / "policy.zip")
     report["seconds"] = time.time() - t0
     write_atomic(out / "adapt.json", json.dumps(report, indent=1, default=float))
     return report
 
 
-def encoder_fingerprint(encoder: th.nn.Module) -> str:
-    """A short hash of an encoder's weights: rounds encoded by another encoder do not mix."""
-    digest = hashlib.sha256()
-    for name, tensor in sorted(encoder.state_dict().items()):
-        digest.update(name.encode())
-        digest.update(tensor.detach().cpu().numpy().tobytes())
-    return digest.hexdigest()[:12]
-
-
-def _read_round(path: str | Path, fingerprint: str) -> tuple[np.ndarray, np.ndarray]:
-    """(features, expert labels) of a round file, if its features are this encoder's."""
+def _read_round(path: str | Path, fingerprint: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, expert labels, [episodes, successes]) of a round file, if its features are
+    this encoder's."""
     with np.load(path) as z:
         made_by = str(z["encoder"]) if "encoder" in z.files else None
         if made_by != fingerprint:
             raise ValueError(
                 f"{path} was encoded by encoder {made_by}, not this policy's {fingerprint}"
             )
-        return z["feature"], z["action"]
+        return z["feature"], z["action"], z["stats"]
 
 
 def main(argv: list[str] | None = None) -> dict:

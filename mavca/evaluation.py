@@ -383,8 +383,13 @@ def load_policy(policy: Any):
 
 def policy_fingerprint(model) -> str:
     """A short hash of a policy's weights, so results of a retrained policy are not mixed."""
+    return weights_fingerprint(model.policy)
+
+
+def weights_fingerprint(module) -> str:  # noqa: ANN001 (a torch module)
+    """A short hash of a torch module's weights (its state dict, names and values)."""
     digest = hashlib.sha256()
-    for name, tensor in sorted(model.policy.state_dict().items()):
+    for name, tensor in sorted(module.state_dict().items()):
         digest.update(name.encode())
         digest.update(tensor.detach().cpu().numpy().tobytes())
     return digest.hexdigest()[:12]

@@ -42,11 +42,19 @@ def copy_compressed(src: str | Path, dst: str | Path) -> None:
                 zout.writestr(info, zin.read(info), compress_type=zipfile.ZIP_LZMA)
 
 
+def save_compressed(model, path: str | Path) -> None:  # noqa: ANN001 (an SB3 model)
+    """`model.save` to path (atomically), its members LZMA-compressed (`copy_compressed`)."""
+    with tempfile.TemporaryDirectory() as folder:
+        saved = Path(folder) / POLICY
+        model.save(saved)
+        copy_compressed(saved, path)
+
+
 def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path) -> None:
     """Write a copy of a saved SAC policy whose frozen encoders (actor, critic and target
     critic) carry the weights of the encoder file `encoder_path` (`save_depth_encoder`); the
     heads are unchanged, so the control reads the new encoder's grid. Written atomically, its
-    members LZMA-compressed as shipped policies are (`copy_compressed`).
+    members LZMA-compressed as shipped policies are (`save_compressed`).
     ValueError if the policy has no frozen encoder or its architecture differs."""
     from stable_baselines3 import SAC
 
@@ -68,10 +76,7 @@ def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: s
     # the weights travel in the zip: a copy naming an encoder file would load that file's
     extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
     extractor_kwargs.pop("encoder_path", None)
-    with tempfile.TemporaryDirectory() as folder:
-        saved = Path(folder) / "policy.zip"
-        model.save(saved)
-        copy_compressed(saved, out_zip)
+    save_compressed(model, out_zip)
 
 
 def _commit() -> str:
