@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import itertools
 import json
 import time
 from collections.abc import Iterator
@@ -76,6 +77,23 @@ def perturbed_flight(
             return
 
 
+def frame_stream(
+    env: gym.Env,
+    rng: np.random.Generator,
+    pre: PretrainArgs,
+    bank: randomization.TextureBank | None = None,
+) -> Iterator[dict]:
+    """The observations of `perturbed_flight` episodes, one after another, without end; with a
+    texture bank each episode is first drawn by `mavca.randomization` (`pre.randomize`). Draws
+    from rng only as far as it is iterated."""
+    apf = APFCATF()
+    while True:
+        if bank is not None:
+            env.next_episode(randomization.draw_episode(rng, pre.randomize, bank))
+        for obs, _ in perturbed_flight(env, rng, pre, apf):
+            yield obs
+
+
 def collect_depth_frames(
     profile: Profile, n_frames: int, seed: int, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -88,30 +106,19 @@ def collect_depth_frames(
     h, w = profile.env.image_size
     images = np.empty((n_frames, h, w, 3), np.uint8)
     targets = np.empty((n_frames, *pre.grid), np.float32)
-    bar = None
-    if progress:
-        bar = tqdm(total=n_frames, desc="depth frames", unit="frame")
+    bar = tqdm(total=n_frames, desc="depth frames", unit="frame", disable=not progress)
     with contextlib.ExitStack() as stack:
         if pre.randomize is None:
             env, bank = gym.make(profile.env.id, **profile.env.gym_kwargs(with_depth=True)), None
         else:
             env = randomization.RandomizedTeleopEnv(pre.randomize, rng, **profile.env.gym_kwargs())
             bank = stack.enter_context(randomization.texture_bank(rng, pre.randomize))
-        apf, i = APFCATF(), 0
-        while i < n_frames:
-            if bank is not None:
-                env.next_episode(randomization.draw_episode(rng, pre.randomize, bank))
-            for obs, _ in perturbed_flight(env, rng, pre, apf):
-                images[i] = obs["image"]
-                targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
-                i += 1
-                if i == n_frames:
-                    break
-            if bar is not None:
-                bar.update(i - bar.n)
+        for i, obs in enumerate(itertools.islice(frame_stream(env, rng, pre, bank), n_frames)):
+            images[i] = obs["image"]
+            targets[i] = depth_targets(obs["depth"][None], pre.grid, pre.depth_max)[0]
+            bar.update(1)
         env.close()
-    if bar is not None:
-        bar.close()
+    bar.close()
     return images, targets
 
 

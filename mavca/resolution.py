@@ -21,14 +21,14 @@ averaged down), for the comparison of the two.
 from __future__ import annotations
 
 import contextlib
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from mavca import perception, randomization
-from mavca.baseline import APFCATF
-from mavca.pretrain import depth_targets, perturbed_flight
+from mavca.pretrain import depth_targets, frame_stream
 from mavca.profiles import Profile, ProfileSource, RandomizeArgs, load_profile, with_changes
 from mavca.render import DEFAULT_LIGHTING, Renderer
 
@@ -170,18 +170,11 @@ def collect_view_frames(
         bank = None
         if pre.randomize is not None:
             bank = stack.enter_context(randomization.texture_bank(rng, pre.randomize))
-        apf, i = APFCATF(), 0
-        while i < n_frames:
-            if bank is not None:
-                env.next_episode(randomization.draw_episode(rng, pre.randomize, bank))
-            for obs, _ in perturbed_flight(env, rng, pre, apf):
-                for size in sizes:
-                    images[size][i] = obs["views"][size]
-                targets[i] = depth_targets(obs["view_depth"][None], pre.grid, pre.depth_max)[0]
-                i += 1
-                if i == n_frames:
-                    break
-            bar.update(i - bar.n)
+        for i, obs in enumerate(itertools.islice(frame_stream(env, rng, pre, bank), n_frames)):
+            for size in sizes:
+                images[size][i] = obs["views"][size]
+            targets[i] = depth_targets(obs["view_depth"][None], pre.grid, pre.depth_max)[0]
+            bar.update(1)
     bar.close()
     return images, targets
 
