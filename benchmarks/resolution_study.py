@@ -274,11 +274,7 @@ def figure(table: pd.DataFrame):  # noqa: ANN201 (Figure)
         if column == "r2":
             lowest = np.nanmin(main[column].to_numpy(float))
             ax.set_ylim(max(perception.R2_FLOOR, min(0.0, lowest)), 1.0)
-        ax.axhline(0.0, color="k", lw=0.6)
-        ax.set_xticks(np.arange(len(groups)), groups)
-        ax.set_title(title, fontsize=9)
-        ax.tick_params(labelsize=8)
-        ax.grid(axis="y", alpha=0.3)
+        perception.style_group_axis(ax, groups, title, fontsize=9)
     handles, labels = ax.get_legend_handles_labels()
     costs = main.drop_duplicates("variant").set_index("variant").reindex(variants)
     for j, (column, title) in enumerate(FIGURE_COSTS):

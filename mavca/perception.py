@@ -533,13 +533,19 @@ def _metric_bars(fig: Any, spec: Any, table: pd.DataFrame) -> None:
             ax.bar(x, shown, width, yerr=errors, capsize=2, label=flier)
         if column == "r2":
             ax.set_ylim(R2_FLOOR, 1.0)
-        ax.axhline(0.0, color="k", lw=0.6)
-        ax.set_xticks(np.arange(len(groups)), groups)
-        ax.set_title(title, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(axis="y", alpha=0.3)
+        style_group_axis(ax, groups, title, fontsize=8)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper right", ncol=len(fliers), fontsize=8, title="flier")
+
+
+def style_group_axis(ax: Any, groups: Sequence[str], title: str, fontsize: int) -> None:
+    """The look of a panel of bars by scene group: a zero line, the groups as ticks, the title,
+    a light grid along y (tick labels one point smaller than the title)."""
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xticks(np.arange(len(groups)), groups)
+    ax.set_title(title, fontsize=fontsize)
+    ax.tick_params(labelsize=fontsize - 1)
+    ax.grid(axis="y", alpha=0.3)
 
 
 def _draw_example(ax: Any, example: dict[str, Any], panel: str) -> None:
