@@ -161,6 +161,18 @@ def adapt(
     return report
 
 
+def round_policy(policy_path: str | Path, actor_path: str | Path, out_zip: str | Path) -> None:
+    """Write the policy of `policy_path` with the actor a run fitted in one round (its
+    `actor_K.pt`) in place of its own: what that round would have shipped, to fly it (the
+    training curves of `benchmarks/adapt_curves.py`). Written atomically and compressed."""
+    from mavca.evaluation import load_policy
+
+    model = load_policy(str(policy_path))
+    fitted = th.load(actor_path, weights_only=False)
+    Actor(model.policy.actor).load_state_dict(fitted.state_dict())
+    save_compressed(model, out_zip)
+
+
 def _read_round(path: str | Path, fingerprint: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(features, expert labels, [episodes, successes]) of a round file, if its features are
     this encoder's."""

@@ -12,7 +12,7 @@ from stable_baselines3 import SAC
 from test_imitation import _profile  # tests/, on sys.path as pytest runs them
 
 from mavca import imitation
-from mavca.adapt import adapt
+from mavca.adapt import adapt, round_policy
 from mavca.envs import TeleopEnv
 from mavca.randomization import load_settings
 from mavca.vecenv import encode_batch
@@ -73,6 +73,14 @@ def test_adapt_refits_the_actor_only_and_resumes(smoke_policy, tmp_path):
     again = SAC.load(tmp_path / "policy.zip", device="cpu")
     same = zip(_params(again.policy.actor.mu), _params(actor_a.mu), strict=True)
     assert all(np.allclose(a, b, atol=1e-6) for a, b in same)
+
+    # a round's actor put back into the starting policy flies as that round would have shipped
+    round_policy(policy, tmp_path / "actor_1.pt", tmp_path / "round_1.zip")
+    as_round = SAC.load(tmp_path / "round_1.zip", device="cpu")
+    assert np.allclose(as_round.predict(obs, deterministic=True)[0], expected, atol=1e-5)
+    round_policy(policy, tmp_path / "actor_0.pt", tmp_path / "round_0.zip")
+    first = SAC.load(tmp_path / "round_0.zip", device="cpu")
+    assert not np.allclose(first.predict(obs, deterministic=True)[0], expected, atol=1e-5)
 
     # another run's rounds join the fit; a round of another encoder is refused
     rounds = [tmp_path / "round_0.npz", tmp_path / "round_1.npz"]
