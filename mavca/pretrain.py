@@ -28,7 +28,7 @@ import torch as th
 from tqdm.auto import tqdm
 
 from mavca import randomization
-from mavca.atomic import atomic_path, write_atomic
+from mavca.atomic import atomic_path, savez_atomic, write_atomic
 from mavca.baseline import APFCATF, tracking_action
 from mavca.policy import (
     DepthEncoder,
@@ -37,7 +37,14 @@ from mavca.policy import (
     save_depth_encoder,
     to_nchw,
 )
-from mavca.profiles import PretrainArgs, Profile, ProfileSource, load_profile, with_changes
+from mavca.profiles import (
+    DEPTH_LOSSES,
+    PretrainArgs,
+    Profile,
+    ProfileSource,
+    load_profile,
+    with_changes,
+)
 
 
 def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
@@ -122,6 +129,24 @@ def collect_depth_frames(
     return images, targets
 
 
+RELATIVE_FLOOR = 0.1
+"""[proximity units, x depth_max] added to the true depth in the "relative" loss (2 m at the
+cpu profile's 20 m): without it a cell 5 cm away would weigh 400 times one 1 m away."""
+
+
+def depth_loss(pred: th.Tensor, target: th.Tensor, kind: str = "mse") -> th.Tensor:
+    """The encoder's fit loss on proximity grids (p = 1 - d / depth_max). "mse": mean (p^ - p)^2.
+    "relative": mean ((d^ - d) / (d + floor))^2 in depth units, i.e. (p^ - p)^2 / (1 - p +
+    RELATIVE_FLOOR)^2: the error relative to the true depth, which is what the false-far rate
+    counts (a near cell seen 1.5x farther), so near cells weigh more (up to 1 / 0.1^2 = 100 at
+    contact, 0.83 at depth_max and beyond)."""
+    if kind == "mse":
+        return th.nn.functional.mse_loss(pred, target)
+    if kind == "relative":
+        return (((pred - target) / (1.0 - target + RELATIVE_FLOOR)) ** 2).mean()
+    raise ValueError(f"loss must be one of {DEPTH_LOSSES}, got {kind!r}")
+
+
 def build_encoder(profile: ProfileSource) -> DepthEncoder:
     """A new, untrained `DepthEncoder` of the profile's `pretrain` shape, for its image size."""
     profile = load_profile(profile)
@@ -146,7 +171,8 @@ def fit_depth_encoder(
     encoder: DepthEncoder | None = None,
     epochs: int | None = None,
 ) -> tuple[DepthEncoder, dict]:
-    """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
+    """Train a `DepthEncoder` (the profile's `loss` on the depth grid; `train_mse` is that
+    loss, `val_mse` always the MSE); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report).
     `extra` (images, targets) are further training frames, never validated on; `encoder`
     continues an encoder's fit (default: a new one), for `epochs` (default: the profile's)."""
@@ -173,7 +199,7 @@ def fit_depth_encoder(
         for k in range(0, len(order), pre.batch_size):
             idx = order[k : k + pre.batch_size]
             xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
-            loss = th.nn.functional.mse_loss(encoder(xb), yb)
+            loss = depth_loss(encoder(xb), yb, pre.loss)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -201,17 +227,20 @@ def pretrain_encoder(
     progress: bool = True,
     init_encoder: str | Path | None = None,
     epochs: int | None = None,
+    frames_path: str | Path | None = None,
 ) -> dict:
     """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
     (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean, the
     randomization if any). `init_encoder` (an encoder file, or a policy zip for its frozen
-    encoder) continues that encoder's fit, for `epochs` (default: the profile's)."""
+    encoder) continues that encoder's fit, for `epochs` (default: the profile's).
+    `frames_path` keeps the collected frames (`cached_frames`), so that fits with other
+    losses or epochs, or a rerun after an interruption, do not collect them again."""
     profile = load_profile(profile)
     pre = profile.pretrain
     if pre is None:
         raise ValueError(f"profile {profile.name!r} has no 'pretrain' section")
     t0 = time.time()
-    images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
+    images, targets = cached_frames(profile, frames_path, progress)
     t_data = time.time() - t0
     encoder = None
     if init_encoder is not None:
@@ -223,6 +252,7 @@ def pretrain_encoder(
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     if init_encoder is not None:
         report["init_encoder"] = str(init_encoder)
+    report["loss"] = pre.loss
     if pre.randomize is not None:
         report["randomize"] = dataclasses.asdict(pre.randomize)
     out_path = Path(out_path)
@@ -230,6 +260,35 @@ def pretrain_encoder(
         save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
+
+
+def _collection_key(profile: Profile) -> str:
+    """What the frames depend on: the pretrain section less the fit's own settings."""
+    fields = dataclasses.asdict(profile.pretrain)
+    for fit_only in ("epochs", "batch_size", "learning_rate", "val_fraction", "loss"):
+        fields.pop(fit_only)
+    return json.dumps(
+        {"image_size": list(profile.env.image_size), **fields}, sort_keys=True, default=list
+    )
+
+
+def cached_frames(
+    profile: Profile, path: str | Path | None = None, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """`collect_depth_frames` of the profile's pretrain section, read from `path` (an .npz) when
+    it holds the frames of the same collection settings, else collected and written there
+    atomically. ValueError if `path` holds another collection's frames."""
+    pre = profile.pretrain
+    key = _collection_key(profile)
+    if path is not None and Path(path).exists():
+        with np.load(path) as z:
+            if str(z["key"]) != key:
+                raise ValueError(f"{path} holds frames of other collection settings: {z['key']}")
+            return z["images"], z["targets"]
+    images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)
+    if path is not None:
+        savez_atomic(path, images=images, targets=targets, key=np.array(key))
+    return images, targets
 
 
 def _depth_mse(encoder: DepthEncoder, x: th.Tensor, y: th.Tensor, batch: int = 512) -> float:
@@ -256,6 +315,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--epochs", type=int, help="epochs of the fit (default: the profile's)")
     parser.add_argument("--init", help="continue the fit of this encoder (.pt or a policy .zip)")
     parser.add_argument("--out", required=True, help="encoder file to write (.pt)")
+    parser.add_argument(
+        "--loss", choices=DEPTH_LOSSES, help="the fit's loss (default: the profile's)"
+    )
+    parser.add_argument(
+        "--seed", type=int, help="seed of the collection and fit (default: profile's)"
+    )
+    parser.add_argument("--frames-cache", help="an .npz that keeps the collected frames for reuse")
     parser.add_argument("--torch-threads", type=int, default=1)
     a = parser.parse_args(argv)
     th.set_num_threads(a.torch_threads)
@@ -264,8 +330,14 @@ def main(argv: list[str] | None = None) -> None:
         changes["randomize"] = dataclasses.asdict(randomization.load_settings(a.randomize))
     if a.frames is not None:
         changes["n_frames"] = a.frames
+    if a.loss is not None:
+        changes["loss"] = a.loss
+    if a.seed is not None:
+        changes["seed"] = a.seed
     profile = with_changes(a.profile, pretrain=changes)
-    report = pretrain_encoder(profile, a.out, init_encoder=a.init, epochs=a.epochs)
+    report = pretrain_encoder(
+        profile, a.out, init_encoder=a.init, epochs=a.epochs, frames_path=a.frames_cache
+    )
     print(json.dumps({k: v for k, v in report.items() if k not in ("history", "randomize")}))
 
 

@@ -146,9 +146,41 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
+def test_depth_loss_closed_form():
+    target = th.tensor([[0.0, 0.9]])  # a cell at depth_max (20 m) and one at 2 m
+    pred = target + 0.1  # both seen 2 m nearer than they are
+    assert float(pretrain.depth_loss(pred, target, "mse")) == pytest.approx(0.01)
+    # relative: 0.1 / (1 - p + 0.1) per cell -> 0.1 / 1.1 and 0.1 / 0.2
+    expected = ((0.1 / 1.1) ** 2 + 0.5**2) / 2
+    assert float(pretrain.depth_loss(pred, target, "relative")) == pytest.approx(expected, rel=1e-5)
+    with pytest.raises(ValueError, match="loss must be one of"):
+        pretrain.depth_loss(pred, target, "l1")
+    with pytest.raises(ValueError, match="pretrain.loss"):
+        fake("smoke", pretrain={"loss": "l1"})
+
+
+def test_frames_cache_is_reused_and_refused_for_other_settings(tmp_path):
+    small = {"n_frames": 12, "max_episode_steps": 4}
+    p = fake("smoke", pretrain=small)
+    cache = tmp_path / "frames.npz"
+    images, targets = pretrain.cached_frames(p, cache)
+    assert images.shape[0] == 12 and cache.exists()
+    mtime = cache.stat().st_mtime_ns
+    # the fit's own settings (loss, epochs) do not change the frames: read back, not collected
+    again = fake("smoke", pretrain={**small, "loss": "relative", "epochs": 3})
+    images2, targets2 = pretrain.cached_frames(again, cache)
+    assert cache.stat().st_mtime_ns == mtime
+    np.testing.assert_array_equal(images, images2)
+    np.testing.assert_array_equal(targets, targets2)
+    with pytest.raises(ValueError, match="other collection settings"):
+        pretrain.cached_frames(fake("smoke", pretrain={**small, "seed": 5}), cache)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
-def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
+@pytest.mark.parametrize(
+    "head, embed_dim, loss", [("linear", 16, "mse"), ("grid", 8, "mse"), ("grid", 8, "relative")]
+)
+def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim, loss):
     p = fake(
         "smoke",
         pretrain={
@@ -158,6 +190,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
             "grid": [1, 8],
             "embed_dim": embed_dim,
             "head": head,
+            "loss": loss,
             "channels": [8, 16],
             "kernels": [3, 3],
             "strides": [2, 2],
@@ -165,7 +198,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     )
     report = pretrain.pretrain_encoder(p, tmp_path / "enc.pt", progress=False)
     assert report["n_frames"] == 600 and report["n_val"] == 120
-    assert report["val_r2"] > 0.3
+    assert report["val_r2"] > 0.3 and report["loss"] == loss
     assert json.loads((tmp_path / "enc.json").read_text())["val_mse"] == report["val_mse"]
 
 

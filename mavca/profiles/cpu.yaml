@@ -64,6 +64,7 @@ pretrain:
   val_fraction: 0.1
   seed: 0
   randomize: null               # domain randomization of the frames (mavca.randomization): off
+  loss: mse                     # the fit: MSE on the grid ("relative": depth error / true depth)
 
 warm_start:                     # mavca.imitation (the expert is never deployed)
   demo_steps: 60000             # perturbed expert flights: encoder frames and the first fit

@@ -61,6 +61,7 @@ pretrain:
   val_fraction: 0.2
   seed: 0
   randomize: null               # domain randomization of the frames (mavca.randomization): off
+  loss: mse                     # the fit: MSE on the grid ("relative": depth error / true depth)
 
 # Notebook parameters of ./reproduce.sh --profile smoke (mavca.pipeline): the whole pipeline in
 # minutes, to prove it runs; its numbers mean nothing.
