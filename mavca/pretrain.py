@@ -246,6 +246,7 @@ def pretrain_encoder(
     if init_encoder is not None:
         zipped = str(init_encoder).endswith(".zip")
         encoder = policy_encoder(init_encoder) if zipped else load_depth_encoder(init_encoder)
+        encoder.requires_grad_(True)  # a policy's encoder comes frozen
     encoder, report = fit_depth_encoder(
         images, targets, profile, progress, encoder=encoder, epochs=epochs
     )

@@ -233,6 +233,11 @@ def test_smoke_profile_end_to_end_and_export(tmp_path):
         a = pixel.predict(obs, deterministic=True)[0]
         b = T.Controller(features, encoder)(obs)
         np.testing.assert_allclose(a, b, atol=1e-5)
+    # a policy's (frozen) encoder can be fitted further
+    more = P.with_changes(p, pretrain={"n_frames": 40, "max_episode_steps": 10})
+    pretrain.pretrain_encoder(more, tmp_path / "more.pt", False, path, epochs=1)
+    refit = load_depth_encoder(tmp_path / "more.pt").state_dict()
+    assert any(not th.equal(refit[k], v) for k, v in encoder.state_dict().items())
 
 
 @pytest.mark.slow
