@@ -24,6 +24,7 @@ import argparse
 import csv
 import io
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -153,7 +154,10 @@ def plot(rows: list[dict], path: Path, worlds: int) -> None:
     speeds = sorted({v for _, v in data})
     routes = list(dict.fromkeys(r for r, _ in data))
     fig, axes = plt.subplots(1, len(speeds), figsize=(4 * len(speeds), 3.4), sharey=True)
+    before = {float(r["speed"]): float(r["sr"]) for r in rows if r["route"] == "before"}
     for ax, v in zip(np.atleast_1d(axes), speeds, strict=True):
+        if v in before:
+            ax.axhline(before[v], ls=":", color="grey", label="before the refit")
         for route in routes:
             pts = data.get((route, v), [])
             if pts:
@@ -170,6 +174,7 @@ def plot(rows: list[dict], path: Path, worlds: int) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(suffix=".png", dir=path.parent, delete=False) as tmp:
         fig.savefig(tmp.name, dpi=110)
+    os.chmod(tmp.name, 0o644)
     Path(tmp.name).replace(path)
     plt.close(fig)
 
@@ -181,6 +186,7 @@ def tensorboard(rows: list[dict], folder: Path) -> None:
 
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".tb_"))
+    os.chmod(tmp, 0o755)
     for (route, v), pts in curves(rows).items():
         writer = SummaryWriter(str(tmp / route))
         for steps, sr in pts:
