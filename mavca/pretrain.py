@@ -129,21 +129,19 @@ def collect_depth_frames(
     return images, targets
 
 
-RELATIVE_FLOOR = 0.1
-"""[proximity units, x depth_max] added to the true depth in the "relative" loss (2 m at the
-cpu profile's 20 m): without it a cell 5 cm away would weigh 400 times one 1 m away."""
-
-
-def depth_loss(pred: th.Tensor, target: th.Tensor, kind: str = "mse") -> th.Tensor:
+def depth_loss(
+    pred: th.Tensor, target: th.Tensor, kind: str = "mse", floor: float = 0.1
+) -> th.Tensor:
     """The encoder's fit loss on proximity grids (p = 1 - d / depth_max). "mse": mean (p^ - p)^2.
     "relative": mean ((d^ - d) / (d + floor))^2 in depth units, i.e. (p^ - p)^2 / (1 - p +
-    RELATIVE_FLOOR)^2: the error relative to the true depth, which is what the false-far rate
-    counts (a near cell seen 1.5x farther), so near cells weigh more (up to 1 / 0.1^2 = 100 at
-    contact, 0.83 at depth_max and beyond)."""
+    floor)^2: the error relative to the true depth, which is what the false-far rate counts (a
+    near cell seen 1.5x farther), so near cells weigh more; `floor` (`pretrain.relative_floor`,
+    in depth_max units) keeps a cell at contact from weighing without bound (0.1: 120 times a
+    cell at depth_max)."""
     if kind == "mse":
         return th.nn.functional.mse_loss(pred, target)
     if kind == "relative":
-        return (((pred - target) / (1.0 - target + RELATIVE_FLOOR)) ** 2).mean()
+        return (((pred - target) / (1.0 - target + floor)) ** 2).mean()
     raise ValueError(f"loss must be one of {DEPTH_LOSSES}, got {kind!r}")
 
 
@@ -199,7 +197,7 @@ def fit_depth_encoder(
         for k in range(0, len(order), pre.batch_size):
             idx = order[k : k + pre.batch_size]
             xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
-            loss = depth_loss(encoder(xb), yb, pre.loss)
+            loss = depth_loss(encoder(xb), yb, pre.loss, pre.relative_floor)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -254,6 +252,8 @@ def pretrain_encoder(
     if init_encoder is not None:
         report["init_encoder"] = str(init_encoder)
     report["loss"] = pre.loss
+    if pre.loss == "relative":
+        report["relative_floor"] = pre.relative_floor
     if pre.randomize is not None:
         report["randomize"] = dataclasses.asdict(pre.randomize)
     out_path = Path(out_path)
@@ -266,8 +266,8 @@ def pretrain_encoder(
 def _collection_key(profile: Profile) -> str:
     """What the frames depend on: the pretrain section less the fit's own settings."""
     fields = dataclasses.asdict(profile.pretrain)
-    for fit_only in ("epochs", "batch_size", "learning_rate", "val_fraction", "loss"):
-        fields.pop(fit_only)
+    for key in ("epochs", "batch_size", "learning_rate", "val_fraction", "loss", "relative_floor"):
+        fields.pop(key)
     return json.dumps(
         {"image_size": list(profile.env.image_size), **fields}, sort_keys=True, default=list
     )
@@ -335,6 +335,8 @@ def main(argv: list[str] | None = None) -> None:
         changes["loss"] = a.loss
     if a.seed is not None:
         changes["seed"] = a.seed
+    if a.relative_floor is not None:
+        changes["relative_floor"] = a.relative_floor
     profile = with_changes(a.profile, pretrain=changes)
     report = pretrain_encoder(
         profile, a.out, init_encoder=a.init, epochs=a.epochs, frames_path=a.frames_cache

@@ -153,6 +153,13 @@ def test_depth_loss_closed_form():
     # relative: 0.1 / (1 - p + 0.1) per cell -> 0.1 / 1.1 and 0.1 / 0.2
     expected = ((0.1 / 1.1) ** 2 + 0.5**2) / 2
     assert float(pretrain.depth_loss(pred, target, "relative")) == pytest.approx(expected, rel=1e-5)
+    # a larger floor weighs near cells less: 0.1 / 1.5 and 0.1 / 0.6
+    wide = ((0.1 / 1.5) ** 2 + (0.1 / 0.6) ** 2) / 2
+    assert float(pretrain.depth_loss(pred, target, "relative", 0.5)) == pytest.approx(
+        wide, rel=1e-5
+    )
+    with pytest.raises(ValueError, match="pretrain.relative_floor"):
+        fake("smoke", pretrain={"relative_floor": 0.0})
     with pytest.raises(ValueError, match="loss must be one of"):
         pretrain.depth_loss(pred, target, "l1")
     with pytest.raises(ValueError, match="pretrain.loss"):
