@@ -322,6 +322,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--seed", type=int, help="seed of the collection and fit (default: profile's)"
     )
+    parser.add_argument("--relative-floor", type=float, help="of the relative loss (profile's)")
     parser.add_argument("--frames-cache", help="an .npz that keeps the collected frames for reuse")
     parser.add_argument("--torch-threads", type=int, default=1)
     a = parser.parse_args(argv)

@@ -320,3 +320,19 @@ def test_encode_observations_wrapper_shapes():
         for done, info in zip(dones, infos, strict=True):
             if done:
                 assert info["terminal_observation"].shape == (20,)
+
+
+def test_pretrain_cli_passes_its_fit_settings_on(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake_pretrain(profile, out, init_encoder=None, epochs=None, frames_path=None):
+        seen.update(pre=profile.pretrain, out=out, epochs=epochs, frames=frames_path)
+        return {"n_frames": 0}
+
+    monkeypatch.setattr(pretrain, "pretrain_encoder", fake_pretrain)
+    args = ["--profile", "smoke", "--frames", "7", "--epochs", "2", "--seed", "3"]
+    args += ["--loss", "relative", "--relative-floor", "0.5", "--out", str(tmp_path / "e.pt")]
+    pretrain.main([*args, "--frames-cache", str(tmp_path / "f.npz")])
+    pre = seen["pre"]
+    assert (pre.n_frames, pre.seed, pre.loss, pre.relative_floor) == (7, 3, "relative", 0.5)
+    assert seen["epochs"] == 2 and seen["frames"] == str(tmp_path / "f.npz")
