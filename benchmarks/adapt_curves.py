@@ -74,7 +74,7 @@ def points(args: argparse.Namespace) -> list[tuple[str, int, int, Path]]:
             folder = work / f"union_{k}"
             if not (folder / "policy.zip").exists():
                 adapt(args.before, folder, rounds=0, demo_steps=0, seed=args.seed, extra=files)
-            samples = sum(len(np.load(f)["action"]) for f in files)
+            samples = run_rounds(folder)[-1][1]  # the fit's own count of its labelled steps
             out.append((name, k, samples, folder / "policy.zip"))
     return out
 
@@ -128,9 +128,14 @@ def fly(args: argparse.Namespace) -> list[dict]:
     return rows
 
 
+def before_sr(rows: list[dict]) -> dict[float, float]:
+    """{speed: SR} of the policy the runs started from."""
+    return {float(r["speed"]): float(r["sr"]) for r in rows if r["route"] == "before"}
+
+
 def curves(rows: list[dict]) -> dict[tuple[str, float], list[tuple[int, float]]]:
     """{(route, speed): [(steps, SR), ...]} sorted by steps, each starting at 'before'."""
-    before = {float(r["speed"]): float(r["sr"]) for r in rows if r["route"] == "before"}
+    before = before_sr(rows)
     out: dict = {}
     for r in rows:
         if r["route"] != "before":
@@ -150,11 +155,13 @@ def plot(rows: list[dict], path: Path, worlds: int) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mavca.figures import save
+
     data = curves(rows)
     speeds = sorted({v for _, v in data})
     routes = list(dict.fromkeys(r for r, _ in data))
     fig, axes = plt.subplots(1, len(speeds), figsize=(4 * len(speeds), 3.4), sharey=True)
-    before = {float(r["speed"]): float(r["sr"]) for r in rows if r["route"] == "before"}
+    before = before_sr(rows)
     for ax, v in zip(np.atleast_1d(axes), speeds, strict=True):
         if v in before:
             ax.axhline(before[v], ls=":", color="grey", label="before the refit")
@@ -171,11 +178,7 @@ def plot(rows: list[dict], path: Path, worlds: int) -> None:
     np.atleast_1d(axes)[0].legend(loc="lower right", fontsize=8)
     fig.suptitle("The actor refitted to its encoder (mavca.adapt): held-out SR by DAgger round")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(suffix=".png", dir=path.parent, delete=False) as tmp:
-        fig.savefig(tmp.name, dpi=110)
-    os.chmod(tmp.name, 0o644)
-    Path(tmp.name).replace(path)
+    save(fig, str(path))
     plt.close(fig)
 
 
