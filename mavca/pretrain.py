@@ -130,7 +130,10 @@ def collect_depth_frames(
 
 
 def depth_loss(
-    pred: th.Tensor, target: th.Tensor, kind: str = "mse", floor: float = 0.1
+    pred: th.Tensor,
+    target: th.Tensor,
+    kind: str = "mse",
+    floor: float = PretrainArgs.relative_floor,
 ) -> th.Tensor:
     """The encoder's fit loss on proximity grids (p = 1 - d / depth_max). "mse": mean (p^ - p)^2.
     "relative": mean ((d^ - d) / (d + floor))^2 in depth units, i.e. (p^ - p)^2 / (1 - p +
@@ -330,14 +333,8 @@ def main(argv: list[str] | None = None) -> None:
     changes = {}
     if a.randomize is not None:
         changes["randomize"] = dataclasses.asdict(randomization.load_settings(a.randomize))
-    if a.frames is not None:
-        changes["n_frames"] = a.frames
-    if a.loss is not None:
-        changes["loss"] = a.loss
-    if a.seed is not None:
-        changes["seed"] = a.seed
-    if a.relative_floor is not None:
-        changes["relative_floor"] = a.relative_floor
+    given = dict(n_frames=a.frames, loss=a.loss, seed=a.seed, relative_floor=a.relative_floor)
+    changes.update({key: value for key, value in given.items() if value is not None})
     profile = with_changes(a.profile, pretrain=changes)
     report = pretrain_encoder(
         profile, a.out, init_encoder=a.init, epochs=a.epochs, frames_path=a.frames_cache
