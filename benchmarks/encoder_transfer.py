@@ -93,13 +93,19 @@ def load_encoder(path: str) -> DepthEncoder:
 
 def transfer_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """R^2 against the per-cell mean, near-cell MAE and false-far rate (`mavca.perception`'s
-    definitions, see the docstring) and the share of near cells."""
+    definitions, see the docstring), the share of near cells, and the false-far rate split at
+    the horizon: rows from the middle one up ("above": obstacles, walls, ceiling) and the rows
+    under it ("below": mostly floor or ground wherever that is near, outdoors above all)."""
     near = perception.near_cells(true)
+    above = np.zeros_like(near)
+    above[:, : true.shape[1] // 2 + 1] = True
     return {
         "r2": perception.proximity_r2(pred, true),
         "near_mae": perception.masked_mae(pred, true, near),
         "false_far": perception.false_far_rate(pred, true, near),
         "near_share": float(near.mean()),
+        "false_far_above": perception.false_far_rate(pred, true, near & above),
+        "false_far_below": perception.false_far_rate(pred, true, near & ~above),
     }
 
 
@@ -132,11 +138,13 @@ def main() -> None:
             images, true = data[f"{g}/images"], data[f"{g}/targets"]
             m = transfer_metrics(perception.predict_grids(encoder, images), true)
             rows.append({"encoder": name, "group": g, "frames": len(images), **m})
-    header = "| encoder | group | frames | R^2 | near MAE | false-far | near share |"
-    print(header + "\n|---|---|---|---|---|---|---|")
+    header = "| encoder | group | frames | R^2 | near MAE | false-far | above / below | near |"
+    print(header + "\n|---|---|---|---|---|---|---|---|")
     for r in rows:
         cells = (r["encoder"], r["group"], r["frames"], f"{r['r2']:.3f}", f"{r['near_mae']:.3f}",
-                 f"{100 * r['false_far']:.1f} %", f"{r['near_share']:.2f}")  # fmt: skip
+                 f"{100 * r['false_far']:.1f} %",
+                 f"{100 * r['false_far_above']:.1f} / {100 * r['false_far_below']:.1f} %",
+                 f"{r['near_share']:.2f}")  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")
     if a.out:
         buf = io.StringIO()
