@@ -56,19 +56,25 @@ def run_episode(env: gym.Env, controller: Controller, seed: int) -> dict:
 
 
 def fly_true_grid(
-    model: SAC, worlds: list[World], v_d: float, first_trial_seed: int = 0
-) -> dict[str, float]:
+    model: SAC,
+    worlds: list[World],
+    v_d: float,
+    first_trial_seed: int = 0,
+    errors: bool = False,
+) -> dict:
     """A student's actor on `mavca/TeleopGrid-v0` instead of through its encoder: the exact
     proximity grid takes the place of the encoder's prediction (both are concat(grid, state)
     to the actor), so the gap to the rendered flight is what perception costs. One noisy trial
     per world (trial seed first_trial_seed + k), deterministic actions tanh(mu), all worlds
-    flown in lockstep: success rate and mean x reached."""
+    flown in lockstep: success rate and mean x reached; with `errors`, also "e_p": per world,
+    the (steps, 3) position errors p - p_r after each step, as `evaluation.fly_trial`'s."""
     from mavca.gridenv import TeleopGridEnv
 
     actor = model.policy.actor
     envs = [TeleopGridEnv(world=w, v_d=v_d) for w in worlds]
     obs = [e.reset(seed=first_trial_seed + k)[0] for k, e in enumerate(envs)]
     live, ok = list(range(len(envs))), np.zeros(len(envs), bool)
+    trace: list[list[np.ndarray]] = [[] for _ in envs]
     while live:
         grids = np.stack([obs[i]["grid"].reshape(-1) for i in live])
         states = np.stack([obs[i]["state"] for i in live])
@@ -78,15 +84,19 @@ def fly_true_grid(
         still = []
         for i, a in zip(live, actions, strict=True):
             obs[i], _, terminated, truncated, info = envs[i].step(a)
+            trace[i].append(envs[i].state.p - envs[i].reference)
             if terminated or truncated:
                 ok[i] = bool(metrics.success(info))
             else:
                 still.append(i)
         live = still
-    return {
+    out = {
         "success_rate": float(ok.mean()),
         "mean_x": float(np.mean([e.state.p[0] for e in envs])),
     }
+    if errors:
+        out["e_p"] = [np.array(t) for t in trace]
+    return out
 
 
 def eval_rank(row: dict) -> tuple[float, float]:

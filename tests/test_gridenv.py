@@ -333,6 +333,10 @@ def test_a_student_on_the_true_grid_flies_open_space_and_stops_at_a_wall():
     empty = make_world("empty")
     wall = Primitive("box", (30.0, 0.0, 0.0), (0.2, 30.0, 30.0))  # the whole section, x = 30 m
     walled = World("walled", (*empty.primitives, wall), empty.bounds, empty.x_max)
-    runs = fly_true_grid(model, [empty, walled], v_d=3.5)
+    runs = fly_true_grid(model, [empty, walled], v_d=3.5, errors=True)
     assert runs["success_rate"] == 0.5
+    open_space, blocked = runs["e_p"]  # p - p_r after each step, one (steps, 3) array a world
+    assert open_space.shape == (paper.i_max_for(empty.x_max, 3.5), 3)
+    assert 0 < len(blocked) < len(open_space)  # its trace ends where its flight did
+    assert np.linalg.norm(open_space, axis=1).max() < paper.E_P_MAX
     assert fly_true_grid(model, [walled], v_d=3.5)["mean_x"] < 30.0
