@@ -37,14 +37,7 @@ from mavca.policy import (
     save_depth_encoder,
     to_nchw,
 )
-from mavca.profiles import (
-    DEPTH_LOSSES,
-    PretrainArgs,
-    Profile,
-    ProfileSource,
-    load_profile,
-    with_changes,
-)
+from mavca.profiles import PretrainArgs, Profile, ProfileSource, load_profile, with_changes
 
 
 def depth_targets(depth: np.ndarray, grid: tuple[int, int], depth_max: float) -> np.ndarray:
@@ -129,25 +122,6 @@ def collect_depth_frames(
     return images, targets
 
 
-def depth_loss(
-    pred: th.Tensor,
-    target: th.Tensor,
-    kind: str = "mse",
-    floor: float = PretrainArgs.relative_floor,
-) -> th.Tensor:
-    """The encoder's fit loss on proximity grids (p = 1 - d / depth_max). "mse": mean (p^ - p)^2.
-    "relative": mean ((d^ - d) / (d + floor))^2 in depth units, i.e. (p^ - p)^2 / (1 - p +
-    floor)^2: the error relative to the true depth, which is what the false-far rate counts (a
-    near cell seen 1.5x farther), so near cells weigh more; `floor` (`pretrain.relative_floor`,
-    in depth_max units) keeps a cell at contact from weighing without bound (0.1: 120 times a
-    cell at depth_max)."""
-    if kind == "mse":
-        return th.nn.functional.mse_loss(pred, target)
-    if kind == "relative":
-        return (((pred - target) / (1.0 - target + floor)) ** 2).mean()
-    raise ValueError(f"loss must be one of {DEPTH_LOSSES}, got {kind!r}")
-
-
 def build_encoder(profile: ProfileSource) -> DepthEncoder:
     """A new, untrained `DepthEncoder` of the profile's `pretrain` shape, for its image size."""
     profile = load_profile(profile)
@@ -172,8 +146,7 @@ def fit_depth_encoder(
     encoder: DepthEncoder | None = None,
     epochs: int | None = None,
 ) -> tuple[DepthEncoder, dict]:
-    """Train a `DepthEncoder` (the profile's `loss` on the depth grid; `train_mse` is that
-    loss, `val_mse` always the MSE); the last `val_fraction` of the frames
+    """Train a `DepthEncoder` (MSE on the depth grid); the last `val_fraction` of the frames
     (the last corridors flown, never trained on) validate it. Returns (encoder, report).
     `extra` (images, targets) are further training frames, never validated on; `encoder`
     continues an encoder's fit (default: a new one), for `epochs` (default: the profile's)."""
@@ -200,7 +173,7 @@ def fit_depth_encoder(
         for k in range(0, len(order), pre.batch_size):
             idx = order[k : k + pre.batch_size]
             xb, yb = to_nchw(x_tr[idx], False), y_tr[idx]
-            loss = depth_loss(encoder(xb), yb, pre.loss, pre.relative_floor)
+            loss = th.nn.functional.mse_loss(encoder(xb), yb)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -235,7 +208,7 @@ def pretrain_encoder(
     randomization if any). `init_encoder` (an encoder file, or a policy zip for its frozen
     encoder) continues that encoder's fit, for `epochs` (default: the profile's).
     `frames_path` keeps the collected frames (`cached_frames`), so that fits with other
-    losses or epochs, or a rerun after an interruption, do not collect them again."""
+    settings, or a rerun after an interruption, do not collect them again."""
     profile = load_profile(profile)
     pre = profile.pretrain
     if pre is None:
@@ -254,9 +227,6 @@ def pretrain_encoder(
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     if init_encoder is not None:
         report["init_encoder"] = str(init_encoder)
-    report["loss"] = pre.loss
-    if pre.loss == "relative":
-        report["relative_floor"] = pre.relative_floor
     if pre.randomize is not None:
         report["randomize"] = dataclasses.asdict(pre.randomize)
     out_path = Path(out_path)
@@ -269,7 +239,7 @@ def pretrain_encoder(
 def _collection_key(profile: Profile) -> str:
     """What the frames depend on: the pretrain section less the fit's own settings."""
     fields = dataclasses.asdict(profile.pretrain)
-    for key in ("epochs", "batch_size", "learning_rate", "val_fraction", "loss", "relative_floor"):
+    for key in ("epochs", "batch_size", "learning_rate", "val_fraction"):
         fields.pop(key)
     return json.dumps(
         {"image_size": list(profile.env.image_size), **fields}, sort_keys=True, default=list
@@ -320,12 +290,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--init", help="continue the fit of this encoder (.pt or a policy .zip)")
     parser.add_argument("--out", required=True, help="encoder file to write (.pt)")
     parser.add_argument(
-        "--loss", choices=DEPTH_LOSSES, help="the fit's loss (default: the profile's)"
-    )
-    parser.add_argument(
         "--seed", type=int, help="seed of the collection and fit (default: profile's)"
     )
-    parser.add_argument("--relative-floor", type=float, help="of the relative loss (profile's)")
     parser.add_argument("--frames-cache", help="an .npz that keeps the collected frames for reuse")
     parser.add_argument("--torch-threads", type=int, default=1)
     a = parser.parse_args(argv)
@@ -333,7 +299,7 @@ def main(argv: list[str] | None = None) -> None:
     changes = {}
     if a.randomize is not None:
         changes["randomize"] = dataclasses.asdict(randomization.load_settings(a.randomize))
-    given = dict(n_frames=a.frames, loss=a.loss, seed=a.seed, relative_floor=a.relative_floor)
+    given = dict(n_frames=a.frames, seed=a.seed)
     changes.update({key: value for key, value in given.items() if value is not None})
     profile = with_changes(a.profile, pretrain=changes)
     report = pretrain_encoder(

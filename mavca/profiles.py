@@ -34,7 +34,6 @@ from mavca.paper import MAV_RADIUS
 EXTRACTOR_NAMES = ("resnet34", "compact", "pretrained")  # = mavca.policy.EXTRACTORS
 ENCODER_DRIVERS = ("critic", "actor")  # the loss that trains an encoder actor and critic share
 DEPTH_HEADS = ("linear", "grid")  # what the pre-trained depth encoder gives SAC
-DEPTH_LOSSES = ("mse", "relative")  # the encoder's fit (mavca.pretrain.depth_loss)
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 PROFILE_NAMES = ("smoke", "cpu", "paper")
@@ -331,21 +330,11 @@ class PretrainArgs(_Section):
     randomize: RandomizeArgs | None = None
     """domain randomization of the collected frames (null: off, the frames the env draws);
     optional, so that profiles saved before it load as off"""
-    loss: str = "mse"
-    """"mse" on the proximity grid, or "relative": the squared depth error relative to the
-    true depth (near cells weigh more; `mavca.pretrain.depth_loss`); optional, so that
-    profiles saved before it load with the MSE"""
-    relative_floor: float = 0.1
-    """[x depth_max] added to the true depth in the "relative" loss: it caps how much more a near
-    cell weighs than a far one (0.1: 2 m at 20 m, up to 120 times)"""
 
     def check(self) -> None:
         for key in ("n_frames", "max_episode_steps", "epochs", "batch_size"):
             _positive(getattr(self, key), f"pretrain.{key}")
         _choice(self.head, DEPTH_HEADS, "pretrain.head")
-        _choice(self.loss, DEPTH_LOSSES, "pretrain.loss")
-        if self.relative_floor <= 0:
-            raise ValueError(f"pretrain.relative_floor must be > 0, got {self.relative_floor}")
         if self.head == "grid" and self.embed_dim != self.grid[0] * self.grid[1]:
             raise ValueError(
                 f"pretrain.embed_dim must be rows * cols = {self.grid[0] * self.grid[1]} "
@@ -559,6 +548,8 @@ REMOVED_KEYS: dict[str, Any] = {
     "warm_start.expert_rollouts": "switch",
     "warm_start.expert_reach": None,
     "sac.optimize_memory_usage": False,
+    "pretrain.loss": "mse",
+    "pretrain.relative_floor": 0.1,
 }
 
 

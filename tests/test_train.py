@@ -10,7 +10,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
-from mavca import memory, pretrain, vecenv
+from mavca import memory, pretrain, randomization, vecenv
 from mavca import profiles as P
 from mavca import train as T
 from mavca.policy import (
@@ -146,26 +146,6 @@ def test_depth_targets_closed_form():
     np.testing.assert_allclose(target, [[[0.75, 0, 0], [0, 0, 1.0]]])
 
 
-def test_depth_loss_closed_form():
-    target = th.tensor([[0.0, 0.9]])  # a cell at depth_max (20 m) and one at 2 m
-    pred = target + 0.1  # both seen 2 m nearer than they are
-    assert float(pretrain.depth_loss(pred, target, "mse")) == pytest.approx(0.01)
-    # relative: 0.1 / (1 - p + 0.1) per cell -> 0.1 / 1.1 and 0.1 / 0.2
-    expected = ((0.1 / 1.1) ** 2 + 0.5**2) / 2
-    assert float(pretrain.depth_loss(pred, target, "relative")) == pytest.approx(expected, rel=1e-5)
-    # a larger floor weighs near cells less: 0.1 / 1.5 and 0.1 / 0.6
-    wide = ((0.1 / 1.5) ** 2 + (0.1 / 0.6) ** 2) / 2
-    assert float(pretrain.depth_loss(pred, target, "relative", 0.5)) == pytest.approx(
-        wide, rel=1e-5
-    )
-    with pytest.raises(ValueError, match="pretrain.relative_floor"):
-        fake("smoke", pretrain={"relative_floor": 0.0})
-    with pytest.raises(ValueError, match="loss must be one of"):
-        pretrain.depth_loss(pred, target, "l1")
-    with pytest.raises(ValueError, match="pretrain.loss"):
-        fake("smoke", pretrain={"loss": "l1"})
-
-
 def test_frames_cache_is_reused_and_refused_for_other_settings(tmp_path):
     small = {"n_frames": 12, "max_episode_steps": 4}
     p = fake("smoke", pretrain=small)
@@ -173,8 +153,8 @@ def test_frames_cache_is_reused_and_refused_for_other_settings(tmp_path):
     images, targets = pretrain.cached_frames(p, cache)
     assert images.shape[0] == 12 and cache.exists()
     mtime = cache.stat().st_mtime_ns
-    # the fit's own settings (loss, epochs) do not change the frames: read back, not collected
-    again = fake("smoke", pretrain={**small, "loss": "relative", "epochs": 3})
+    # the fit's own settings (epochs, learning rate) do not change the frames: read back
+    again = fake("smoke", pretrain={**small, "learning_rate": 1e-4, "epochs": 3})
     images2, targets2 = pretrain.cached_frames(again, cache)
     assert cache.stat().st_mtime_ns == mtime
     np.testing.assert_array_equal(images, images2)
@@ -184,10 +164,8 @@ def test_frames_cache_is_reused_and_refused_for_other_settings(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "head, embed_dim, loss", [("linear", 16, "mse"), ("grid", 8, "mse"), ("grid", 8, "relative")]
-)
-def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim, loss):
+@pytest.mark.parametrize("head, embed_dim", [("linear", 16), ("grid", 8)])
+def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim):
     p = fake(
         "smoke",
         pretrain={
@@ -197,7 +175,6 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim, loss)
             "grid": [1, 8],
             "embed_dim": embed_dim,
             "head": head,
-            "loss": loss,
             "channels": [8, 16],
             "kernels": [3, 3],
             "strides": [2, 2],
@@ -205,7 +182,7 @@ def test_pretrain_encoder_learns_the_fake_depth(tmp_path, head, embed_dim, loss)
     )
     report = pretrain.pretrain_encoder(p, tmp_path / "enc.pt", progress=False)
     assert report["n_frames"] == 600 and report["n_val"] == 120
-    assert report["val_r2"] > 0.3 and report["loss"] == loss
+    assert report["val_r2"] > 0.3
     assert json.loads((tmp_path / "enc.json").read_text())["val_mse"] == report["val_mse"]
 
 
@@ -331,8 +308,9 @@ def test_pretrain_cli_passes_its_fit_settings_on(monkeypatch, tmp_path):
 
     monkeypatch.setattr(pretrain, "pretrain_encoder", fake_pretrain)
     args = ["--profile", "smoke", "--frames", "7", "--epochs", "2", "--seed", "3"]
-    args += ["--loss", "relative", "--relative-floor", "0.5", "--out", str(tmp_path / "e.pt")]
+    args += ["--randomize", "mavca/profiles/randomize.yaml", "--out", str(tmp_path / "e.pt")]
     pretrain.main([*args, "--frames-cache", str(tmp_path / "f.npz")])
     pre = seen["pre"]
-    assert (pre.n_frames, pre.seed, pre.loss, pre.relative_floor) == (7, 3, "relative", 0.5)
+    assert (pre.n_frames, pre.seed) == (7, 3)
+    assert pre.randomize == randomization.load_settings("mavca/profiles/randomize.yaml")
     assert seen["epochs"] == 2 and seen["frames"] == str(tmp_path / "f.npz")

@@ -64,8 +64,6 @@ pretrain:
   val_fraction: 0.1
   seed: 0
   randomize: null               # domain randomization of the frames (mavca.randomization): off
-  loss: mse                     # the fit: MSE on the grid ("relative": depth error / true depth)
-  relative_floor: 0.1           # [x depth_max] of the "relative" loss: caps a near cell's weight
 
 warm_start:                     # mavca.imitation (the expert is never deployed)
   demo_steps: 60000             # perturbed expert flights: encoder frames and the first fit

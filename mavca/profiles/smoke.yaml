@@ -61,8 +61,6 @@ pretrain:
   val_fraction: 0.2
   seed: 0
   randomize: null               # domain randomization of the frames (mavca.randomization): off
-  loss: mse                     # the fit: MSE on the grid ("relative": depth error / true depth)
-  relative_floor: 0.1           # [x depth_max] of the "relative" loss: caps a near cell's weight
 
 # Notebook parameters of ./reproduce.sh --profile smoke (mavca.pipeline): the whole pipeline in
 # minutes, to prove it runs; its numbers mean nothing.
