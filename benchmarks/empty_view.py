@@ -21,14 +21,9 @@ import numpy as np
 from mavca import dynamics, paper
 from mavca.envs import TeleopEnv
 from mavca.perception import DEPTH_MAX, predict_grids
-from mavca.policy import DepthEncoder, load_depth_encoder, policy_encoder
+from mavca.policy import DepthEncoder, load_encoder
 from mavca.pretrain import depth_targets
 from mavca.worlds.scenarios import make_world
-
-
-def load_encoder(spec: str) -> DepthEncoder:
-    """A policy zip's frozen encoder, or an encoder file."""
-    return policy_encoder(spec) if spec.endswith(".zip") else load_depth_encoder(spec)
 
 
 def row_errors(

@@ -36,7 +36,7 @@ from mavca import perception
 from mavca.atomic import savez_atomic, write_atomic
 from mavca.baseline import APFCATF
 from mavca.envs import TeleopEnv
-from mavca.policy import DepthEncoder, load_depth_encoder, policy_encoder
+from mavca.policy import load_encoder
 from mavca.pretrain import depth_targets, perturbed_flight
 from mavca.profiles import load_profile
 from mavca.worlds import scenes
@@ -87,10 +87,6 @@ def group_frames(
     return np.stack(images), np.stack(targets)
 
 
-def load_encoder(path: str) -> DepthEncoder:
-    return (policy_encoder(path) if path.endswith(".zip") else load_depth_encoder(path)).eval()
-
-
 def transfer_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """R^2 against the per-cell mean, near-cell MAE and false-far rate (`mavca.perception`'s
     definitions, see the docstring), the share of near cells, and the false-far rate split at
@@ -133,7 +129,7 @@ def main() -> None:
     rows = []
     for spec in a.encoders:
         name, path = spec.split("=", 1)
-        encoder = load_encoder(path)
+        encoder = load_encoder(path).eval()
         for g in GROUPS:
             images, true = data[f"{g}/images"], data[f"{g}/targets"]
             m = transfer_metrics(perception.predict_grids(encoder, images), true)

@@ -438,6 +438,14 @@ def policy_encoder(policy: str | Path | Any) -> DepthEncoder:
     return encoder.eval()
 
 
+def load_encoder(path: str | Path) -> DepthEncoder:
+    """A depth encoder from either file that holds one: a saved policy (.zip, its frozen
+    encoder: `policy_encoder`) or an encoder file of `save_depth_encoder`."""
+    if str(path).endswith(".zip"):
+        return policy_encoder(path)
+    return load_depth_encoder(path)
+
+
 def encoder_architecture(encoder: DepthEncoder) -> tuple:
     """What must agree for one encoder's weights to serve in place of another's."""
     shapes = {k: tuple(v.shape) for k, v in encoder.state_dict().items()}

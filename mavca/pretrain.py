@@ -32,8 +32,7 @@ from mavca.atomic import atomic_path, savez_atomic, write_atomic
 from mavca.baseline import APFCATF, tracking_action
 from mavca.policy import (
     DepthEncoder,
-    load_depth_encoder,
-    policy_encoder,
+    load_encoder,
     save_depth_encoder,
     to_nchw,
 )
@@ -218,8 +217,7 @@ def pretrain_encoder(
     t_data = time.time() - t0
     encoder = None
     if init_encoder is not None:
-        zipped = str(init_encoder).endswith(".zip")
-        encoder = policy_encoder(init_encoder) if zipped else load_depth_encoder(init_encoder)
+        encoder = load_encoder(init_encoder)
         encoder.requires_grad_(True)  # a policy's encoder comes frozen
     encoder, report = fit_depth_encoder(
         images, targets, profile, progress, encoder=encoder, epochs=epochs
@@ -239,8 +237,8 @@ def pretrain_encoder(
 def _collection_key(profile: Profile) -> str:
     """What the frames depend on: the pretrain section less the fit's own settings."""
     fields = dataclasses.asdict(profile.pretrain)
-    for key in ("epochs", "batch_size", "learning_rate", "val_fraction"):
-        fields.pop(key)
+    for fit_only in ("epochs", "batch_size", "learning_rate", "val_fraction"):
+        fields.pop(fit_only)
     return json.dumps(
         {"image_size": list(profile.env.image_size), **fields}, sort_keys=True, default=list
     )

@@ -154,3 +154,16 @@ def test_the_command_writes_the_table_markdown_and_figure(tmp_path):
     assert "| perturbed | FP | 2 | 3 |" in markdown and "false-far" in markdown
     assert ((csv.false_far_lo <= csv.false_far + 1e-4) | csv.false_far.isna()).all()
     assert fig.stat().st_size > 0
+
+
+def test_load_encoder_reads_an_encoder_file_and_a_policys_zip(tmp_path):
+    import torch as th
+
+    from mavca.policy import load_encoder
+
+    saved = th.load(tiny_encoder(tmp_path / "e.pt"), weights_only=True)["state_dict"]
+    from_file = load_encoder(tmp_path / "e.pt")
+    assert all(th.equal(from_file.state_dict()[k], v) for k, v in saved.items())
+    shipped = Path(__file__).resolve().parents[1] / "data/models/cpu/policy.zip"
+    from_zip = load_encoder(str(shipped))
+    assert from_zip.grid == (9, 16) and from_zip.image_hw == (36, 64)
