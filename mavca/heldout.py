@@ -84,7 +84,8 @@ def fly_true_grid(
         still = []
         for i, a in zip(live, actions, strict=True):
             obs[i], _, terminated, truncated, info = envs[i].step(a)
-            trace[i].append(envs[i].state.p - envs[i].reference)
+            if errors:
+                trace[i].append(envs[i].state.p - envs[i].reference)
             if terminated or truncated:
                 ok[i] = bool(metrics.success(info))
             else:
