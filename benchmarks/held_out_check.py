@@ -17,6 +17,10 @@ corridors: held-out catalog and materials), "hb" (barrier corridors, TL catalog)
 (football pitches, playgrounds), all from generator seeds 4·10^6 + k that nothing else uses
 (never TU1-TU4, HB1-HB4, FP or PG themselves).
 
+`--first K` flies scenes K ... K + worlds - 1 of the same sequences (trial seeds k likewise):
+a confirmation set. A route chosen as the best of several on scenes 0 ... n - 1 is partly chosen
+for its luck there; its margin is measured again on scenes no choice has seen.
+
 `--true-grid` flies each policy's actor on `mavca/TeleopGrid-v0` instead (the exact proximity
 grid in place of the encoder's, same worlds and trial seeds; `mavca.heldout.fly_true_grid`): the
 gap between the two is what perception costs.
@@ -78,16 +82,17 @@ def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:
     return bool(run["success"]), float(run["x"])
 
 
-def true_grid(paths: list[str], group: str, n_worlds: int, speeds: list[float]) -> None:
+def true_grid(paths: list[str], group: str, scenes: range, speeds: list[float]) -> None:
     """Each policy's actor on the true grid of the same held-out scenes and trial seeds."""
     from mavca.heldout import fly_true_grid
 
-    worlds = [held_out_world(group, k) for k in range(n_worlds)]
+    worlds = [held_out_world(group, k) for k in scenes]
+    n_worlds = len(worlds)
     for path in paths:
         model = load_policy(path)
         for v_d in speeds:
             t0 = time.time()
-            run = fly_true_grid(model, worlds, v_d)
+            run = fly_true_grid(model, worlds, v_d, first_trial_seed=scenes.start)
             print(
                 f"{path} {group} true grid {v_d} m/s: SR {run['success_rate']:.2f} "
                 f"({round(run['success_rate'] * n_worlds)}/{n_worlds}), "
@@ -104,15 +109,19 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--group", choices=GROUPS, default="train")
     parser.add_argument("--true-grid", action="store_true", help="fly the actor on the true grid")
+    parser.add_argument("--first", type=int, default=0, help="index of the first scene flown")
     args = parser.parse_args()
+    if args.first < 0 or args.worlds < 1:
+        parser.error(f"--first must be >= 0 and --worlds >= 1, got {args.first}, {args.worlds}")
+    scenes = range(args.first, args.first + args.worlds)
     if args.true_grid:
-        true_grid(args.policies, args.group, args.worlds, args.speeds)
+        true_grid(args.policies, args.group, scenes, args.speeds)
         return
     with ProcessPoolExecutor(args.workers) as pool:
         for path in args.policies:
             for v_d in args.speeds:
                 t0 = time.time()
-                jobs = [(path, args.group, k, v_d) for k in range(args.worlds)]
+                jobs = [(path, args.group, k, v_d) for k in scenes]
                 runs = list(pool.map(trial, jobs))
                 sr = np.mean([ok for ok, _ in runs])
                 x = np.mean([x for _, x in runs])
