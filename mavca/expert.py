@@ -262,25 +262,12 @@ class Expert:
     def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
         """The expert's action (`expert_action`) in the world of `info` (or the last one)."""
         del obs  # privileged: the expert reads the world, not the camera
-        return expert_action(
-            self._plan_of(info), info, self.temperature, self.path_gain, self.path_room
-        )
-
-    def scored_act(
-        self, obs: Mapping[str, np.ndarray], info: Mapping
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """`act`, and the (25,) `first_move_scores` it chose from (one rollout for both)."""
-        del obs
-        plan = self._plan_of(info)
-        u_x, score = candidate_scores(plan, info, self.path_gain, self.path_room)
-        first = softmin_first_move(score, self.temperature)
-        return np.array([u_x, *first], dtype=np.float32), first_move_scores(score)
-
-    def _plan_of(self, info: Mapping) -> Plan:
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
-        return self.plan(world)
+        return expert_action(
+            self.plan(world), info, self.temperature, self.path_gain, self.path_room
+        )
 
 
 def obstacles(world: World) -> World:
@@ -308,17 +295,14 @@ def check_path_gain(gain: float, name: str = "path_gain") -> None:
         raise ValueError(f"{name} must be >= 0 [1/m^2], got {gain}")
 
 
-FIRST_MOVES = np.array([(a, b) for a in EXPERT_LEVELS for b in EXPERT_LEVELS])
-# the candidates' distinct first moves (lateral, vertical), in the order `first_move_scores` uses
-
-
 def _candidates() -> np.ndarray:
-    """Lateral/vertical jerk sequences (K, H, 2) in action units: one of FIRST_MOVES for the
-    first EXPERT_PHASE steps, another level for the rest of the horizon (K = 25 x 9, grouped by
-    first move)."""
+    """Lateral/vertical jerk sequences (K, H, 2) in action units: one level for the first
+    EXPERT_PHASE steps, another for the rest of the horizon."""
+    levels = np.array(EXPERT_LEVELS)
+    first = np.array([(a, b) for a in levels for b in levels])
     second = np.array([(a, b) for a in (-1.0, 0.0, 1.0) for b in (-1.0, 0.0, 1.0)])
     seqs = []
-    for f in FIRST_MOVES:
+    for f in first:
         for g in second:
             seqs.append([f] * EXPERT_PHASE + [g] * (EXPERT_HORIZON - EXPERT_PHASE))
     return np.array(seqs)
@@ -336,37 +320,11 @@ def expert_action(
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
-    first moves, scored by `candidate_scores`; temperature 0 takes the best one."""
-    u_x, score = candidate_scores(plan, info, path_gain, path_room)
-    return np.array([u_x, *softmin_first_move(score, temperature)], dtype=np.float32)
-
-
-def softmin_first_move(score: np.ndarray, temperature: float) -> np.ndarray:
-    """The softmin-weighted (MPPI) mean of the candidates' first moves: a smooth label to
-    imitate; temperature 0 takes the best candidate's."""
-    first_moves = _CANDIDATES[:, 0]
-    if temperature <= 0.0:
-        return first_moves[int(np.argmin(score))]
-    log_w = -(score - score.min()) / temperature
-    w = np.exp(log_w - log_w.max())
-    return (w[:, None] * first_moves).sum(axis=0) / w.sum()
-
-
-def first_move_scores(score: np.ndarray) -> np.ndarray:
-    """The best score (lowest) of each of FIRST_MOVES' candidates, from the (K,) scores of
-    `candidate_scores`: what the expert expects of each first move, the rest flown at best."""
-    return score.reshape(len(FIRST_MOVES), -1).min(axis=1)
-
-
-def candidate_scores(
-    plan: Plan, info: Mapping, path_gain: float = 0.0, path_room: float = 0.0
-) -> tuple[float, np.ndarray]:
-    """The forward action (the cascade tracking v_d and the lag behind p_r, in action units)
-    and the score of every candidate jerk sequence (lower is better): whether its rollout
-    (exact triple integrator) stays clear, its terminal acceleration, and the cost-to-go where
-    it ends. `path_gain` adds that weight [1/m^2] times the squared distance of the rollouts to
-    the plan's path, counted only at rollout points with at least `path_room` metres of the
-    plan's room (0: everywhere)."""
+    first moves, scored by whether their rollouts (exact triple integrator) stay clear and by
+    the cost-to-go where they end; temperature 0 takes the best one. `path_gain` adds that
+    weight [1/m^2] times the squared distance of the rollouts to the plan's path to the score,
+    counted only at rollout points with at least `path_room` metres of the plan's room (0:
+    everywhere)."""
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -376,7 +334,8 @@ def candidate_scores(
     u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
     u_x /= paper.J_MAX
 
-    k, horizon, dt = len(_CANDIDATES), EXPERT_HORIZON, paper.DT
+    first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
+    k, dt = len(first_moves), paper.DT
     pos = np.tile(p, (k, 1))
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
@@ -398,4 +357,10 @@ def candidate_scores(
                 where = plan.room_at(q) >= path_room if path_room > 0.0 else 1.0
                 penalty += path_gain * where * (off_y**2 + off_z**2)
     score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1) + plan.cost_at(pos)
-    return u_x, score
+    if temperature <= 0.0:
+        first = first_moves[int(np.argmin(score))]
+    else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
+        log_w = -(score - score.min()) / temperature
+        w = np.exp(log_w - log_w.max())
+        first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
+    return np.array([u_x, *first], dtype=np.float32)

@@ -58,7 +58,6 @@ def collect(
     expert: dict | None = None,
     keep_frames: bool = False,
     randomize: RandomizeArgs | None = None,
-    scores: bool = False,
 ) -> dict[str, np.ndarray]:
     """Fly training corridors for n_steps, labelling every step with the expert's action.
 
@@ -72,9 +71,7 @@ def collect(
     `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
     defaults). With `randomize`, every episode is drawn by `mavca.randomization` (a corridor or
     an open field with distractors, its look; camera and photometric jitter per frame), so that
-    an actor flies, and is labelled, on what its encoder makes of such frames. With `scores`,
-    each step also keeps the expert's (25,) scores of its first moves
-    (`mavca.expert.first_move_scores`): how it ranks the actions it averaged into its label.
+    an actor flies, and is labelled, on what its encoder makes of such frames.
     """
     from mavca.policy import load_depth_encoder
     from mavca.pretrain import depth_targets
@@ -87,7 +84,7 @@ def collect(
     expert = Expert(**(expert or {}))
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     frames = ("image", "frame_end", "end_image", "target", "end_target")
-    out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature", "scores")}
+    out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature")}
     stats = {"episodes": 0, "successes": 0}
     with_frames = actor is None or keep_frames
     with contextlib.ExitStack() as stack:
@@ -105,11 +102,7 @@ def collect(
             )
             done = False
             while not done and len(out["action"]) < n_steps:
-                if scores:
-                    a_exp, first_scores = expert.scored_act(obs, info)
-                    out["scores"].append(first_scores.astype(np.float32))
-                else:
-                    a_exp = expert.act(obs, info)
+                a_exp = expert.act(obs, info)
                 if actor is None:
                     noise = noise_rho * noise + np.sqrt(1 - noise_rho**2) * rng.normal(0, std, 3)
                     act = np.clip(a_exp + noise, -1, 1).astype(np.float32)

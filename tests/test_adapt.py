@@ -18,6 +18,15 @@ from mavca.randomization import load_settings
 from mavca.vecenv import encode_batch
 
 
+@pytest.fixture(scope="module")
+def smoke_policy(tmp_path_factory):
+    """A warm-started smoke policy (pixel SAC with a frozen depth encoder) and its profile."""
+    prof = _profile()  # test_imitation's: the smoke profile with a tiny warm start
+    out = tmp_path_factory.mktemp("warm")
+    imitation.warm_start(prof, out, log=lambda *_: None)
+    return prof, out / "warm_policy.zip"
+
+
 def _params(module: th.nn.Module) -> list[np.ndarray]:
     return [p.detach().numpy().copy() for p in module.parameters()]
 
