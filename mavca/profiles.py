@@ -264,14 +264,6 @@ class RandomizeArgs(_Section):
     """share of jittered frames that are also blurred"""
     blur_sigma_px: tuple[float, float]
     """[px] range of the Gaussian blur's std"""
-    slender_fraction: float = 0.0
-    """share of the distractors drawn slender: long thin cylinders (poles, bars, branches) at
-    any orientation and height, the thin structures the encoder misses most above the horizon
-    (0: boxes, cylinders and spheres of `distractor_size` only, as the shipped encoder's)"""
-    slender_radius: tuple[float, float] = (0.03, 0.15)
-    """[m] range of a slender distractor's radius"""
-    slender_half_length: tuple[float, float] = (0.5, 3.0)
-    """[m] range of a slender distractor's half length"""
 
     def check(self) -> None:
         for f in dataclasses.fields(self):

@@ -147,21 +147,14 @@ def training_world(rng: np.random.Generator, args: RandomizeArgs) -> World:
 
 def with_distractors(world: World, rng: np.random.Generator, args: RandomizeArgs) -> World:
     """The world with random boxes, cylinders and spheres of training materials added (any
-    orientation, anywhere past the start zone up to x_max, from the floor to DISTRACTOR_TOP);
-    a share `slender_fraction` of them are long thin cylinders."""
+    orientation, anywhere past the start zone up to x_max, from the floor to DISTRACTOR_TOP)."""
     n = int(rng.integers(args.distractors[0], args.distractors[1] + 1))
     (_, y0, z0), (_, y1, z1) = world.bounds
     prims = []
     for _ in range(n):
-        if args.slender_fraction > 0.0 and rng.random() < args.slender_fraction:
-            kind = "cylinder"
-            size = np.array(
-                [rng.uniform(*args.slender_radius), rng.uniform(*args.slender_half_length)]
-            )
-        else:
-            kind = str(rng.choice(DISTRACTOR_KINDS))
-            size = rng.uniform(*args.distractor_size, size=3)
-            size = {"box": size, "cylinder": size[:2], "sphere": size[:1]}[kind]
+        kind = str(rng.choice(DISTRACTOR_KINDS))
+        size = rng.uniform(*args.distractor_size, size=3)
+        size = {"box": size, "cylinder": size[:2], "sphere": size[:1]}[kind]
         centre = (
             rng.uniform(paper.START_CLEAR_X, world.x_max),
             rng.uniform(y0, y1),

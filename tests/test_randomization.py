@@ -131,29 +131,6 @@ def test_distractors_are_added_past_the_start():
     assert {p.material for p in extra} <= set(materials.TRAIN_MATERIALS)
 
 
-def test_slender_distractors_are_thin_cylinders_and_off_by_default():
-    base = dataclasses.replace(SETTINGS, open_field_fraction=0.0, distractors=(40, 40))
-    assert base.slender_fraction == 0.0  # the shipped encoder's frames are drawn as before
-    slender = dataclasses.replace(base, slender_fraction=1.0)
-    extra = training_world(np.random.default_rng(3), slender).obstacles("distractor")
-    assert len(extra) == 40 and {p.kind for p in extra} == {"cylinder"}
-    radius, half = np.array([p.size for p in extra]).T
-    lo, hi = slender.slender_radius
-    assert np.all((radius >= lo) & (radius <= hi))
-    lo, hi = slender.slender_half_length
-    assert np.all((half >= lo) & (half <= hi)) and np.all(half > 3 * radius)
-    mixed = training_world(
-        np.random.default_rng(3), dataclasses.replace(base, slender_fraction=0.5)
-    )
-    thin = [
-        p.kind == "cylinder" and p.size[0] <= 0.15 < p.size[1]
-        for p in mixed.obstacles("distractor")
-    ]
-    assert 0 < sum(thin) < 40
-    with pytest.raises(ValueError, match="slender_fraction must be in"):
-        dataclasses.replace(base, slender_fraction=1.5)
-
-
 def test_open_field_is_an_open_outdoor_scene():
     world = scenes.open_field(7)
     assert world.fingerprint() == scenes.open_field(7).fingerprint()
