@@ -96,7 +96,8 @@ def true_grid(paths: list[str], group: str, scenes: range, speeds: list[float]) 
             print(
                 f"{path} {group} true grid {v_d} m/s: SR {run['success_rate']:.2f} "
                 f"({round(run['success_rate'] * n_worlds)}/{n_worlds}), "
-                f"mean x reached {run['mean_x']:.0f} m, {time.time() - t0:.0f} s",
+                f"mean x reached {run['mean_x']:.0f} m, {time.time() - t0:.0f} s, "
+                f"scenes {scenes.start}-{scenes.stop - 1}",
                 flush=True,
             )
 
@@ -128,7 +129,8 @@ def main() -> None:
                 print(
                     f"{path} {args.group} {v_d} m/s: SR {sr:.2f} "
                     f"({sum(ok for ok, _ in runs)}/{args.worlds}), "
-                    f"mean x reached {x:.0f} m, {time.time() - t0:.0f} s",
+                    f"mean x reached {x:.0f} m, {time.time() - t0:.0f} s, "
+                    f"scenes {scenes.start}-{scenes.stop - 1}",
                     flush=True,
                 )
 
