@@ -556,7 +556,7 @@ FLY_WITH_A_POOL = textwrap.dedent(
     import sys
     from mavca import evaluation
     if __name__ == "__main__":
-        evaluation.run_trials("apf", "PG", 3.5, n_trials=60, seed=0, out_dir=sys.argv[1],
+        evaluation.run_trials("apf", "PG", 3.5, n_trials=600, seed=0, out_dir=sys.argv[1],
                               image_size={SMALL}, progress=False, workers=2)
     """
 )
@@ -580,7 +580,7 @@ def test_a_stopped_evaluation_leaves_no_process(tmp_path, sig):
         assert err.strip().splitlines()[-1].endswith("stopped; run it again to resume")
     assert _left_after(tag) == []
     table, problems = evaluation.read_results(_csv(tmp_path), CELL)
-    assert problems == [] and 0 < len(table) < 60 and table.seed.is_unique
+    assert problems == [] and 0 < len(table) < 600 and table.seed.is_unique
 
 
 def test_training_envs_end_with_a_killed_trainer(tmp_path):
