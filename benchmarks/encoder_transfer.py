@@ -129,7 +129,7 @@ def main() -> None:
     rows = []
     for spec in a.encoders:
         name, path = spec.split("=", 1)
-        encoder = load_encoder(path).eval()
+        encoder = load_encoder(path)
         for g in GROUPS:
             images, true = data[f"{g}/images"], data[f"{g}/targets"]
             m = transfer_metrics(perception.predict_grids(encoder, images), true)

@@ -439,11 +439,11 @@ def policy_encoder(policy: str | Path | Any) -> DepthEncoder:
 
 
 def load_encoder(path: str | Path) -> DepthEncoder:
-    """A depth encoder from either file that holds one: a saved policy (.zip, its frozen
-    encoder: `policy_encoder`) or an encoder file of `save_depth_encoder`."""
+    """A depth encoder, in eval mode, from either file that holds one: a saved policy (.zip,
+    its frozen encoder: `policy_encoder`) or an encoder file of `save_depth_encoder`."""
     if str(path).endswith(".zip"):
         return policy_encoder(path)
-    return load_depth_encoder(path)
+    return load_depth_encoder(path).eval()
 
 
 def encoder_architecture(encoder: DepthEncoder) -> tuple:

@@ -167,3 +167,4 @@ def test_load_encoder_reads_an_encoder_file_and_a_policys_zip(tmp_path):
     shipped = Path(__file__).resolve().parents[1] / "data/models/cpu/policy.zip"
     from_zip = load_encoder(str(shipped))
     assert from_zip.grid == (9, 16) and from_zip.image_hw == (36, 64)
+    assert not from_file.training and not from_zip.training  # both ready to predict
