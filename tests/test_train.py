@@ -308,9 +308,9 @@ def test_pretrain_cli_passes_its_fit_settings_on(monkeypatch, tmp_path):
 
     monkeypatch.setattr(pretrain, "pretrain_encoder", fake_pretrain)
     args = ["--profile", "smoke", "--frames", "7", "--epochs", "2", "--seed", "3"]
-    args += ["--randomize", "mavca/profiles/randomize.yaml", "--out", str(tmp_path / "e.pt")]
+    args += ["--randomize", str(randomization.DEFAULT_SETTINGS), "--out", str(tmp_path / "e.pt")]
     pretrain.main([*args, "--frames-cache", str(tmp_path / "f.npz")])
     pre = seen["pre"]
     assert (pre.n_frames, pre.seed) == (7, 3)
-    assert pre.randomize == randomization.load_settings("mavca/profiles/randomize.yaml")
+    assert pre.randomize == randomization.load_settings()
     assert seen["epochs"] == 2 and seen["frames"] == str(tmp_path / "f.npz")
