@@ -1,0 +1,74 @@
+"""How well does a teacher fly, by what it may know? The expert on held-out scenes, by sight.
+
+A teacher is worth imitating only if it flies well on what the student could know. This flies
+`mavca.expert.Expert` (the cpu profile's settings) with each `--sight`: "world" (the privileged
+plan on the whole world), "seen" (a plan on every cell its camera has shown so far,
+`mavca.seen`) and "frame" (on the current frame's cells only), on the held-out scenes of
+`held_out_check.py` (same groups, scenes and trial seeds k), one noisy trial each, on
+`mavca/TeleopGrid-v0` (a teacher needs no rendered frame), on `--workers` processes.
+
+    python benchmarks/teacher_check.py [--sight world seen frame] [--worlds 30] [--first 0]
+        [--group train] [--speeds 2.0 3.0 3.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from held_out_check import GROUPS, held_out_world  # benchmarks/held_out_check.py, beside this
+
+from mavca import metrics, paper
+from mavca.expert import Expert
+from mavca.gridenv import TeleopGridEnv
+from mavca.profiles import load_profile
+from mavca.seen import SIGHTS
+
+
+def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
+    """(success, x reached, seconds per step) of the teacher with `sight` on scene k."""
+    sight, group, k, v_d = args
+    settings = load_profile("cpu").warm_start.expert_settings()
+    expert = Expert(**settings, sight=sight)
+    env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
+    obs, info = env.reset(seed=k)
+    expert.reset(info["world"])
+    t0, steps, done = time.perf_counter(), 0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+        steps, done = steps + 1, terminated or truncated
+    env.close()
+    return bool(metrics.success(info)), float(env.state.p[0]), (time.perf_counter() - t0) / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sight", nargs="+", choices=SIGHTS, default=list(SIGHTS))
+    parser.add_argument("--worlds", type=int, default=30)
+    parser.add_argument("--first", type=int, default=0, help="index of the first scene flown")
+    parser.add_argument("--group", choices=GROUPS, default="train")
+    parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    if args.first < 0 or args.worlds < 1:
+        parser.error(f"--first must be >= 0 and --worlds >= 1, got {args.first}, {args.worlds}")
+    scenes = range(args.first, args.first + args.worlds)
+    with ProcessPoolExecutor(args.workers) as pool:
+        for sight in args.sight:
+            for v_d in args.speeds:
+                t0 = time.time()
+                runs = list(pool.map(trial, [(sight, args.group, k, v_d) for k in scenes]))
+                ok = [r[0] for r in runs]
+                print(
+                    f"expert, sight {sight}, {args.group} {v_d} m/s: SR {np.mean(ok):.2f} "
+                    f"({sum(ok)}/{len(ok)}), mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
+                    f"{1000 * np.mean([r[2] for r in runs]):.1f} ms a step, "
+                    f"{time.time() - t0:.0f} s, scenes {scenes.start}-{scenes.stop - 1}",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
