@@ -21,17 +21,16 @@ import numpy as np
 from held_out_check import GROUPS, held_out_world  # benchmarks/held_out_check.py, beside this
 
 from mavca import metrics, paper
-from mavca.expert import Expert
 from mavca.gridenv import TeleopGridEnv
 from mavca.profiles import load_profile
-from mavca.seen import SIGHTS
+from mavca.seen import SIGHTS, make_expert
 
 
 def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
     """(success, x reached, seconds per step) of the teacher with `sight` on scene k."""
     sight, group, k, v_d = args
     settings = load_profile("cpu").warm_start.expert_settings()
-    expert = Expert(**settings, sight=sight)
+    expert = make_expert(**{**settings, "sight": sight})
     env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
     obs, info = env.reset(seed=k)
     expert.reset(info["world"])

@@ -246,10 +246,7 @@ class Expert:
         path_gain: float = 0.0,
         structure_clearance: bool = True,
         path_room: float = 0.0,
-        sight: str = "world",
     ) -> None:
-        from mavca.seen import check_sight
-
         if not temperature >= 0.0:
             raise ValueError(f"temperature must be >= 0 (0: the best candidate), got {temperature}")
         check_clearance_gain(clearance_gain)
@@ -258,21 +255,13 @@ class Expert:
         self.temperature = float(temperature)
         self.clearance_gain, self.path_gain = float(clearance_gain), float(path_gain)
         self.structure_clearance, self.path_room = bool(structure_clearance), float(path_room)
-        self.sight = check_sight(sight)
         self._plans: dict[int, Plan] = {}
         self.world: World | None = None
 
     def plan(self, world: World) -> Plan:
-        """The plan of a world (cached: a plan costs a dynamic programme over the corridor).
-        With a sight other than "world", a new world starts a plan that has seen nothing."""
+        """The plan of a world (cached: a plan costs a dynamic programme over the corridor)."""
         key = id(world)
         if key not in self._plans:
-            if self.sight != "world":
-                from mavca.seen import seen_plan
-
-                self._plans = {key: seen_plan(world, self.sight, self.clearance_gain)}
-                self.world = world
-                return self._plans[key]
             if len(self._plans) > 8:
                 self._plans.clear()
             self._plans[key] = Plan(
@@ -284,9 +273,6 @@ class Expert:
         return self._plans[key]
 
     def reset(self, world: World) -> None:
-        """Start an episode in `world` (a plan on what is seen forgets the last episode's)."""
-        if self.sight != "world":
-            self._plans.pop(id(world), None)
         self.plan(world)
 
     def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
@@ -295,17 +281,18 @@ class Expert:
 
     def scored_act(self, obs: Mapping, info: Mapping) -> tuple[np.ndarray, np.ndarray]:
         """`act`, and the scores (K,) of the candidates it weighed (`candidate_scores`)."""
-        del obs  # the expert reads the world (with a sight: what its own camera shows of it)
+        del obs  # the expert reads the world (mavca.seen's: what its own camera shows of it)
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
         plan = self.plan(world)
-        if self.sight != "world":
-            from mavca.seen import observe
-
-            observe(plan, info)
+        self.look(plan, info)
         u_x, score = candidate_scores(plan, info, self.path_gain, self.path_room)
         return softmin_action(u_x, score, self.temperature), score
+
+    def look(self, plan: Plan, info: Mapping) -> None:
+        """What the plan learns at each step before it is used: nothing, it knows the world
+        (`mavca.seen.SeenExpert` maps its camera's view here)."""
 
 
 def obstacles(world: World) -> World:

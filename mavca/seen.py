@@ -32,6 +32,7 @@ from mavca.expert import (
     EXPERT_SIDE_BIAS,
     EXPERT_STRIDE,
     EXPERT_VOXEL,
+    Expert,
     Plan,
     _dynamic_programme,
     backward,
@@ -150,11 +151,31 @@ def check_sight(sight: str) -> str:
     return sight
 
 
-def seen_plan(world: World, sight: str, clearance_gain: float) -> SeenPlan:
-    """A fresh plan of `world` that knows what sight "seen" (memory) or "frame" allows."""
-    return SeenPlan(world, clearance_gain, memory=check_sight(sight) == "seen")
+class SeenExpert(Expert):
+    """`Expert` on a `SeenPlan`: every episode starts with nothing seen, every step maps the
+    camera's view at the pose of `info` before the candidates are scored."""
+
+    def __init__(self, memory: bool = True, **settings) -> None:  # noqa: ANN003
+        super().__init__(**settings)
+        self.memory = bool(memory)
+
+    def plan(self, world: World) -> SeenPlan:
+        if id(world) not in self._plans:
+            self._plans = {id(world): SeenPlan(world, self.clearance_gain, memory=self.memory)}
+        self.world = world
+        return self._plans[id(world)]
+
+    def reset(self, world: World) -> None:
+        self._plans.pop(id(world), None)
+        self.plan(world)
+
+    def look(self, plan: SeenPlan, info: Mapping) -> None:
+        plan.observe(np.asarray(info["position"], float), np.asarray(info["rotation"], float))
 
 
-def observe(plan: SeenPlan, info: Mapping) -> None:
-    """Let the plan look from the pose of an env's info (its "position" and "rotation")."""
-    plan.observe(np.asarray(info["position"], float), np.asarray(info["rotation"], float))
+def make_expert(sight: str = "world", **settings) -> Expert:  # noqa: ANN003
+    """The expert of `Expert`'s settings that knows what `sight` allows: "world" the privileged
+    `Expert`, "seen" and "frame" a `SeenExpert` with and without memory."""
+    if check_sight(sight) == "world":
+        return Expert(**settings)
+    return SeenExpert(memory=sight == "seen", **settings)
