@@ -1,14 +1,12 @@
-"""How well does a teacher fly, by what it may know? The expert on held-out scenes, by sight.
+"""How well does the teacher fly? The privileged expert on the held-out scenes.
 
-A teacher is worth imitating only if it flies well on what the student could know. This flies
-`mavca.expert.Expert` (the cpu profile's settings) with each `--sight`: "world" (the privileged
-plan on the whole world), "seen" (a plan on every cell its camera has shown so far,
-`mavca.seen`) and "frame" (on the current frame's cells only), on the held-out scenes of
-`held_out_check.py` (same groups, scenes and trial seeds k), one noisy trial each, on
-`mavca/TeleopGrid-v0` (a teacher needs no rendered frame), on `--workers` processes.
+A student can be no better than its teacher. This flies `mavca.expert.Expert` with the cpu
+profile's settings (`warm_start.expert_*`) on the held-out scenes of `held_out_check.py` (same
+groups, scenes and trial seeds k), one noisy trial each, on `mavca/TeleopGrid-v0` (the expert
+needs no rendered frame), on `--workers` processes.
 
-    python benchmarks/teacher_check.py [--sight world seen frame] [--worlds 30] [--first 0]
-        [--group train] [--speeds 2.0 3.0 3.5]
+    python benchmarks/teacher_check.py [--worlds 30] [--first 0] [--group train]
+        [--speeds 2.0 3.0 3.5]
 """
 
 from __future__ import annotations
@@ -23,14 +21,12 @@ from held_out_check import GROUPS, held_out_world  # benchmarks/held_out_check.p
 from mavca import metrics, paper
 from mavca.gridenv import TeleopGridEnv
 from mavca.profiles import load_profile
-from mavca.seen import SIGHTS, make_expert
 
 
-def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
-    """(success, x reached, seconds per step) of the teacher with `sight` on scene k."""
-    sight, group, k, v_d = args
-    settings = load_profile("cpu").warm_start.expert_settings()
-    expert = make_expert(**{**settings, "sight": sight})
+def trial(args: tuple[str, int, float]) -> tuple[bool, float, float]:
+    """(success, x reached, seconds per step) of the expert on scene k of a group."""
+    group, k, v_d = args
+    expert = load_profile("cpu").warm_start.expert()
     env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
     obs, info = env.reset(seed=k)
     expert.reset(info["world"])
@@ -44,7 +40,6 @@ def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sight", nargs="+", choices=SIGHTS, default=list(SIGHTS))
     parser.add_argument("--worlds", type=int, default=30)
     parser.add_argument("--first", type=int, default=0, help="index of the first scene flown")
     parser.add_argument("--group", choices=GROUPS, default="train")
@@ -55,18 +50,17 @@ def main() -> None:
         parser.error(f"--first must be >= 0 and --worlds >= 1, got {args.first}, {args.worlds}")
     scenes = range(args.first, args.first + args.worlds)
     with ProcessPoolExecutor(args.workers) as pool:
-        for sight in args.sight:
-            for v_d in args.speeds:
-                t0 = time.time()
-                runs = list(pool.map(trial, [(sight, args.group, k, v_d) for k in scenes]))
-                ok = [r[0] for r in runs]
-                print(
-                    f"expert, sight {sight}, {args.group} {v_d} m/s: SR {np.mean(ok):.2f} "
-                    f"({sum(ok)}/{len(ok)}), mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
-                    f"{1000 * np.mean([r[2] for r in runs]):.1f} ms a step, "
-                    f"{time.time() - t0:.0f} s, scenes {scenes.start}-{scenes.stop - 1}",
-                    flush=True,
-                )
+        for v_d in args.speeds:
+            t0 = time.time()
+            runs = list(pool.map(trial, [(args.group, k, v_d) for k in scenes]))
+            ok = [r[0] for r in runs]
+            print(
+                f"expert, {args.group} {v_d} m/s: SR {np.mean(ok):.2f} ({sum(ok)}/{len(ok)}), "
+                f"mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
+                f"{1000 * np.mean([r[2] for r in runs]):.1f} ms a step, "
+                f"{time.time() - t0:.0f} s, scenes {scenes.start}-{scenes.stop - 1}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

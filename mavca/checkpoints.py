@@ -108,7 +108,6 @@ RESUMABLE_KEYS = ("total_steps", "pipeline")
 ADDED_KEYS = {
     "warm_start.refit_epochs": 0,
     "warm_start.refit_round_epochs": 0,
-    "warm_start.expert_sight": "world",
 }
 
 

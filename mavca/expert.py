@@ -189,34 +189,17 @@ def _dynamic_programme(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Backward DP over x slices: cost-to-go (inf where blocked or stuck) and the best (dy, dz)
     move of every cell. The goal is every free cell of the slice nearest to x_max."""
+    nx, ny, nz = free.shape
     goal = int(np.argmin(np.abs(xs - x_max)))
     cost = np.full(free.shape, np.inf)
-    move = np.zeros((*free.shape, 2), dtype=np.int8)
+    move = np.zeros((nx, ny, nz, 2), dtype=np.int8)
     cost[goal:][free[goal:]] = 0.0
-    backward(free[: goal + 1], cell[: goal + 1], cost[: goal + 1], move[: goal + 1], 0,
-             resolution, stride)  # fmt: skip
-    return cost, move
-
-
-def backward(
-    free: np.ndarray,
-    cell: np.ndarray,
-    cost: np.ndarray,
-    move: np.ndarray,
-    first: int,
-    resolution: float,
-    stride: int,
-) -> None:
-    """Fill cost[:-1] and move[:-1] in place from cost[-1] (the cost-to-go of the last slice),
-    slice by slice backwards; slice 0 of the arrays is slice `first` of the grid (sideways
-    moves start on every `stride`-th grid slice)."""
-    _, ny, nz = free.shape
     moves = [(dj, dk) for dj in (-1, 0, 1) for dk in (-1, 0, 1)]
     lengths = {m: resolution * np.sqrt(1.0 + m[0] ** 2 + m[1] ** 2) for m in moves}
-    for i in range(len(free) - 2, -1, -1):
+    for i in range(goal - 1, -1, -1):
         best = np.full((ny, nz), np.inf)
         arg = np.zeros((ny, nz, 2), dtype=np.int8)
-        for dj, dk in moves if (first + i) % stride == 0 else [(0, 0)]:
+        for dj, dk in moves if i % stride == 0 else [(0, 0)]:
             nxt = np.full((ny, nz), np.inf)
             src_j = slice(max(0, -dj), ny - max(0, dj))
             src_k = slice(max(0, -dk), nz - max(0, dk))
@@ -230,6 +213,7 @@ def backward(
             arg[better] = (dj, dk)
         best[~free[i]] = np.inf
         cost[i], move[i] = best, arg
+    return cost, move
 
 
 class Expert:
@@ -277,22 +261,13 @@ class Expert:
 
     def act(self, obs: Mapping[str, np.ndarray], info: Mapping) -> np.ndarray:
         """The expert's action (`expert_action`) in the world of `info` (or the last one)."""
-        return self.scored_act(obs, info)[0]
-
-    def scored_act(self, obs: Mapping, info: Mapping) -> tuple[np.ndarray, np.ndarray]:
-        """`act`, and the scores (K,) of the candidates it weighed (`candidate_scores`)."""
-        del obs  # the expert reads the world (mavca.seen's: what its own camera shows of it)
+        del obs  # privileged: the expert reads the world, not the camera
         world = info.get("world", self.world)
         if world is None:
             raise ValueError("Expert needs the world: call reset(world) or pass info['world']")
-        plan = self.plan(world)
-        self.look(plan, info)
-        u_x, score = candidate_scores(plan, info, self.path_gain, self.path_room)
-        return softmin_action(u_x, score, self.temperature), score
-
-    def look(self, plan: Plan, info: Mapping) -> None:
-        """What the plan learns at each step before it is used: nothing, it knows the world
-        (`mavca.seen.SeenExpert` maps its camera's view here)."""
+        return expert_action(
+            self.plan(world), info, self.temperature, self.path_gain, self.path_room
+        )
 
 
 def obstacles(world: World) -> World:
@@ -345,33 +320,11 @@ def expert_action(
 ) -> np.ndarray:
     """One expert step: the forward axis tracks v_d (and the lag behind p_r) through the
     cascade; the lateral and vertical jerk is the softmin (at `temperature`) of the candidates'
-    first moves, scored by `candidate_scores`; temperature 0 takes the best one."""
-    return softmin_action(*candidate_scores(plan, info, path_gain, path_room), temperature)
-
-
-def softmin_action(u_x: float, score: np.ndarray, temperature: float) -> np.ndarray:
-    """The action of a forward jerk u_x and the candidates' scores (K,): the softmin-weighted
-    mean of their first moves (MPPI: a smooth label to imitate); temperature 0 takes the best
-    one."""
-    first_moves = _CANDIDATES[:, 0]
-    if temperature <= 0.0:
-        first = first_moves[int(np.argmin(score))]
-    else:
-        log_w = -(score - score.min()) / temperature
-        w = np.exp(log_w - log_w.max())
-        first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
-    return np.array([u_x, *first], dtype=np.float32)
-
-
-def candidate_scores(
-    plan: Plan, info: Mapping, path_gain: float = 0.0, path_room: float = 0.0
-) -> tuple[float, np.ndarray]:
-    """The forward action (cascade on v_d and the lag behind p_r) and the scores (K,) of the
-    candidate jerk sequences, lower is better: whether their rollouts (exact triple
-    integrator) stay clear, their terminal acceleration, and the cost-to-go where they end.
-    `path_gain` adds that weight [1/m^2] times the squared distance of the rollouts to the
-    plan's path, counted only at rollout points with at least `path_room` metres of the plan's
-    room (0: everywhere)."""
+    first moves, scored by whether their rollouts (exact triple integrator) stay clear and by
+    the cost-to-go where they end; temperature 0 takes the best one. `path_gain` adds that
+    weight [1/m^2] times the squared distance of the rollouts to the plan's path to the score,
+    counted only at rollout points with at least `path_room` metres of the plan's room (0:
+    everywhere)."""
     p = np.asarray(info["position"], float)
     v, a = np.asarray(info["velocity"], float), np.asarray(info["acceleration"], float)
     v_d = np.asarray(info["v_d"], float)
@@ -381,7 +334,8 @@ def candidate_scores(
     u_x = float(cascade(np.array([v_ref_x, 0, 0]), v, a, k_v=EXPERT_K_V, k_a=EXPERT_K_A)[0])
     u_x /= paper.J_MAX
 
-    k, horizon, dt = len(_CANDIDATES), EXPERT_HORIZON, paper.DT
+    first_moves, horizon = _CANDIDATES[:, 0], EXPERT_HORIZON
+    k, dt = len(first_moves), paper.DT
     pos = np.tile(p, (k, 1))
     vel = np.tile(v, (k, 1))
     acc = np.tile(a, (k, 1))
@@ -403,4 +357,10 @@ def candidate_scores(
                 where = plan.room_at(q) >= path_room if path_room > 0.0 else 1.0
                 penalty += path_gain * where * (off_y**2 + off_z**2)
     score = penalty + EXPERT_ACCEL_COST * np.sum(acc[:, 1:] ** 2, axis=1) + plan.cost_at(pos)
-    return u_x, score
+    if temperature <= 0.0:
+        first = first_moves[int(np.argmin(score))]
+    else:  # softmin over the candidates' first moves (MPPI): a smooth label to imitate
+        log_w = -(score - score.min()) / temperature
+        w = np.exp(log_w - log_w.max())
+        first = (w[:, None] * first_moves).sum(axis=0) / w.sum()
+    return np.array([u_x, *first], dtype=np.float32)

@@ -37,10 +37,10 @@ from gymnasium import spaces
 
 from mavca import stopping
 from mavca.envs import TeleopEnv
+from mavca.expert import Expert
 from mavca.pretrain import fit_depth_encoder
 from mavca.profiles import Profile, RandomizeArgs, load_profile
 from mavca.randomization import RandomizedTeleopEnv, TextureBank, draw_episode, texture_bank
-from mavca.seen import make_expert
 
 
 def collect(
@@ -68,7 +68,7 @@ def collect(
     is also kept as a transition (executed action, eq. 8 reward, next observation) for SAC;
     a step's next frame is the next step's frame, so only those after an episode's last step
     (and after the collection's) are kept apart (`frame_end`, `end_image`; see `_features`).
-    `expert` holds `make_expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
+    `expert` holds `Expert`'s keyword arguments (`WarmStartArgs.expert_settings`; None: its
     defaults). With `randomize`, every episode is drawn by `mavca.randomization` (a corridor or
     an open field with distractors, its look; camera and photometric jitter per frame), so that
     an actor flies, and is labelled, on what its encoder makes of such frames.
@@ -81,7 +81,7 @@ def collect(
     rng = np.random.default_rng(seed)
     actor = th.load(actor_path, weights_only=False) if actor_path else None
     encoder = load_depth_encoder(encoder_path) if encoder_path else None
-    expert = make_expert(**(expert or {}))
+    expert = Expert(**(expert or {}))
     keys = ("state", "action", "executed", "reward", "terminated", "truncated", "next_state")
     frames = ("image", "frame_end", "end_image", "target", "end_target")
     out: dict[str, list] = {k: [] for k in keys + frames + ("feature", "next_feature")}

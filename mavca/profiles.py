@@ -28,7 +28,6 @@ import yaml
 
 from mavca.expert import Expert, check_clearance_gain, check_path_gain, check_path_room
 from mavca.paper import MAV_RADIUS
-from mavca.seen import check_sight, make_expert
 
 # The choices of the network sections; mavca.policy implements them (importing it here would
 # import torch with every profile; tests/test_profiles.py checks that the two agree).
@@ -402,12 +401,9 @@ class WarmStartArgs(_Section):
     expert_structure_clearance: bool
     """whether the floor, walls and ceiling count in the plan's clearance penalty (false: only
     the placed obstacles do; the structure still blocks)"""
-    expert_sight: str = "world"
-    """what the expert's plan knows (mavca.seen): "world" (privileged, the whole world),
-    "seen" (the cells its camera has shown so far), "frame" (the current frame's only)"""
 
     def expert_settings(self) -> dict:
-        """`make_expert`'s keyword arguments from the `expert_*` keys: the one place they are
+        """`Expert`'s keyword arguments from the `expert_*` keys: the one place they are
         mapped (a plain dict, so that warm-start workers can be sent it)."""
         return dict(
             temperature=self.expert_temperature,
@@ -415,12 +411,11 @@ class WarmStartArgs(_Section):
             path_gain=self.expert_path_gain,
             structure_clearance=self.expert_structure_clearance,
             path_room=self.expert_path_room,
-            sight=self.expert_sight,
         )
 
     def expert(self) -> Expert:
-        """The expert these settings describe (as the warm start flies it)."""
-        return make_expert(**self.expert_settings())
+        """The privileged expert these settings describe (as the warm start flies it)."""
+        return Expert(**self.expert_settings())
 
     def check(self) -> None:
         for key in ("demo_steps", "dagger_steps", "bc_epochs", "bc_batch_size", "workers"):
@@ -432,10 +427,6 @@ class WarmStartArgs(_Section):
         check_clearance_gain(self.expert_clearance_gain, "warm_start.expert_clearance_gain")
         check_path_gain(self.expert_path_gain, "warm_start.expert_path_gain")
         check_path_room(self.expert_path_room, "warm_start.expert_path_room")
-        try:
-            check_sight(self.expert_sight)
-        except ValueError as err:
-            raise ValueError(f"warm_start.expert_sight: {err}") from None
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"warm_start.beta must be in [0, 1], got {self.beta}")
         if not self.bc_weight >= 0.0:

@@ -49,10 +49,10 @@ def _state(world: World, position, velocity) -> dict:
     }
 
 
-def _fly(world: World, v_d: float, seed: int, make=Expert, **kwargs) -> dict:  # noqa: ANN001
+def _fly(world: World, v_d: float, seed: int, **kwargs) -> dict:
     env = TeleopEnv(v_d=v_d, image_size=(9, 16), world=world)
     obs, info = env.reset(seed=seed)
-    expert, path, done = make(**kwargs), [], False
+    expert, path, done = Expert(**kwargs), [], False
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         path.append(info["position"])

@@ -87,7 +87,6 @@ warm_start:                     # mavca.imitation (the expert is never deployed)
   expert_path_gain: 0.1         # [1/m^2] weight of the distance to the plan's path
   expert_path_room: 1.5         # [m] the path term counts only where the room is at least this (0: everywhere)
   expert_structure_clearance: true  # floor, walls, ceiling count in the clearance penalty
-  expert_sight: world           # the plan knows the whole world (privileged); seen, frame: mavca.seen
 
 # Notebook parameters of ./reproduce.sh --profile cpu (mavca.pipeline): Table I in full.
 pipeline:
