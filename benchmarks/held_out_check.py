@@ -102,19 +102,30 @@ def true_grid(paths: list[str], group: str, scenes: range, speeds: list[float]) 
             )
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("policies", nargs="+")
+def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that choose the held-out scenes and speeds (shared with teacher_check.py)."""
     parser.add_argument("--worlds", type=int, default=30)
     parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--group", choices=GROUPS, default="train")
-    parser.add_argument("--true-grid", action="store_true", help="fly the actor on the true grid")
     parser.add_argument("--first", type=int, default=0, help="index of the first scene flown")
-    args = parser.parse_args()
+
+
+def scene_range(parser: argparse.ArgumentParser, args: argparse.Namespace) -> range:
+    """The scene indices of `--first` and `--worlds` (a parser error unless first >= 0 and
+    worlds >= 1)."""
     if args.first < 0 or args.worlds < 1:
         parser.error(f"--first must be >= 0 and --worlds >= 1, got {args.first}, {args.worlds}")
-    scenes = range(args.first, args.first + args.worlds)
+    return range(args.first, args.first + args.worlds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policies", nargs="+")
+    add_scene_arguments(parser)
+    parser.add_argument("--true-grid", action="store_true", help="fly the actor on the true grid")
+    args = parser.parse_args()
+    scenes = scene_range(parser, args)
     if args.true_grid:
         true_grid(args.policies, args.group, scenes, args.speeds)
         return

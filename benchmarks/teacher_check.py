@@ -16,9 +16,13 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from held_out_check import GROUPS, held_out_world  # benchmarks/held_out_check.py, beside this
+from held_out_check import (  # benchmarks/held_out_check.py, beside this
+    add_scene_arguments,
+    held_out_world,
+    scene_range,
+)
 
-from mavca import metrics, paper
+from mavca import metrics
 from mavca.gridenv import TeleopGridEnv
 from mavca.profiles import load_profile
 
@@ -40,15 +44,9 @@ def trial(args: tuple[str, int, float]) -> tuple[bool, float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--worlds", type=int, default=30)
-    parser.add_argument("--first", type=int, default=0, help="index of the first scene flown")
-    parser.add_argument("--group", choices=GROUPS, default="train")
-    parser.add_argument("--speeds", type=float, nargs="+", default=list(paper.EVAL_SPEEDS))
-    parser.add_argument("--workers", type=int, default=2)
+    add_scene_arguments(parser)
     args = parser.parse_args()
-    if args.first < 0 or args.worlds < 1:
-        parser.error(f"--first must be >= 0 and --worlds >= 1, got {args.first}, {args.worlds}")
-    scenes = range(args.first, args.first + args.worlds)
+    scenes = scene_range(parser, args)
     with ProcessPoolExecutor(args.workers) as pool:
         for v_d in args.speeds:
             t0 = time.time()
