@@ -40,21 +40,14 @@ TOLERANCE = 0.05  # [m] the object is a cell's nearest surface where its depth i
 BANDS = ((0.0, 1.5), (1.5, 3.0), (3.0, 6.0), (6.0, DEPTH_MAX))  # [m] true object depth
 
 
-def signed_distance(point: np.ndarray, prim: Primitive) -> float:
-    """Signed distance [m] from a point to a box, cylinder or sphere (negative inside)."""
-    q = prim.rotation().T @ (np.asarray(point, float) - np.asarray(prim.position, float))
-    if prim.kind == "sphere":
-        return float(np.linalg.norm(q) - prim.size[0])
-    if prim.kind == "box":
-        d = np.abs(q) - np.asarray(prim.size)
-    else:
-        d = np.array([np.hypot(q[0], q[1]) - prim.size[0], abs(q[2]) - prim.size[1]])
-    return float(np.linalg.norm(np.maximum(d, 0.0)) + min(d.max(), 0.0))
-
-
 def hit_primitive(world: World, point: np.ndarray) -> Primitive:
-    """The primitive of the world nearest a collision point."""
-    return min(world.primitives, key=lambda prim: signed_distance(point, prim))
+    """The primitive of the world nearest a collision point (signed: the deepest if inside)."""
+    return min(world.primitives, key=lambda prim: float(prim.distance(point, signed=True)[0]))
+
+
+def lost(true: np.ndarray | float, pred: np.ndarray | float) -> np.ndarray | bool:
+    """Whether the encoder puts the object at FALSE_FAR_RATIO x its true depth [m] or more."""
+    return pred >= FALSE_FAR_RATIO * true
 
 
 def fly(model, world: World, v_d: float, seed: int) -> dict:  # noqa: ANN001 (an SB3 model)
@@ -108,7 +101,7 @@ def object_track(run: dict, prim: Primitive, encoder, frames: int) -> dict[str, 
             continue
         track["true"].append(float(t[cells].min()))
         track["pred"].append(float(p[cells].min()))
-        track["lost_share"].append(float(np.mean(p[cells] >= FALSE_FAR_RATIO * t[cells])))
+        track["lost_share"].append(float(np.mean(lost(t[cells], p[cells]))))
     return track
 
 
@@ -116,13 +109,13 @@ def band_summary(collisions: list[dict]) -> list[dict]:
     """Per band of true object depth: frames with the object in view, and the share lost."""
     rows = []
     for lo, hi in BANDS:
-        n = lost = 0
+        n = n_lost = 0
         for c in collisions:
             for t, p in zip(c["true"], c["pred"], strict=True):
                 if lo <= t < hi:
                     n += 1
-                    lost += p >= FALSE_FAR_RATIO * t
-        rows.append({"band_m": [lo, hi], "frames": n, "lost": lost / n if n else float("nan")})
+                    n_lost += lost(t, p)
+        rows.append({"band_m": [lo, hi], "frames": n, "lost": n_lost / n if n else float("nan")})
     return rows
 
 
@@ -135,7 +128,7 @@ def label_summary(collisions: list[dict]) -> dict[str, dict]:
         for t, p in zip(c["true"], c["pred"], strict=True):
             if not np.isnan(t):
                 row["frames"] += 1
-                row["lost"] += p >= FALSE_FAR_RATIO * t
+                row["lost"] += lost(t, p)
     for row in out.values():
         row["lost"] = row["lost"] / row["frames"] if row["frames"] else float("nan")
     return dict(sorted(out.items(), key=lambda item: -item[1]["collisions"]))
