@@ -5,7 +5,9 @@ seeds 2·10^6 ... 2·10^6 + 29; until 2026-12-14 10 from 10^6) at 2 m/s, one tri
 choose between two training routes without looking at Table I, this flies each policy on
 `--worlds` other corridors (seeds from 10^6 + 10, never used for training or for picking a
 checkpoint, never TL/TU/FP/PG) at each speed, one noisy trial each (trial seed k), on two
-worker processes.
+worker processes. Beside the SR it prints the successful trials' mean height above the
+operator's line (e_z): outdoors a success can be a flight over the obstacles rather than
+around them, which the SR does not show.
 
     python benchmarks/held_out_check.py POLICY.zip [POLICY.zip ...] [--worlds 30]
 
@@ -67,8 +69,9 @@ def held_out_world(group: str, k: int) -> World:
     return group_scene(group.upper(), FRESH_SEED + k, f"{group}-like {k}")
 
 
-def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:
-    """(success, x reached) of one noisy trial of a policy on held-out corridor k."""
+def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
+    """(success, x reached, mean height above the line) of one noisy trial of a policy on
+    held-out scene k."""
     import torch as th
 
     th.set_num_threads(1)
@@ -79,7 +82,7 @@ def trial(args: tuple[str, str, int, float]) -> tuple[bool, float]:
         _MODELS[path] = models[0] if len(models) == 1 else Ensemble(models)
     world = held_out_world(group, k)
     run = fly(world, "sac", _MODELS[path], v_d, seed=k)
-    return bool(run["success"]), float(run["x"])
+    return bool(run["success"]), float(run["x"]), float(np.mean(run["e_z"]))
 
 
 def true_grid(paths: list[str], group: str, scenes: range, speeds: list[float]) -> None:
@@ -135,12 +138,15 @@ def main() -> None:
                 t0 = time.time()
                 jobs = [(path, args.group, k, v_d) for k in scenes]
                 runs = list(pool.map(trial, jobs))
-                sr = np.mean([ok for ok, _ in runs])
-                x = np.mean([x for _, x in runs])
+                ok = np.array([r[0] for r in runs])
+                x = np.mean([r[1] for r in runs])
+                e_z = np.array([r[2] for r in runs])
+                climb = f"{e_z[ok].mean():+.2f} m" if ok.any() else "-"
                 print(
-                    f"{path} {args.group} {v_d} m/s: SR {sr:.2f} "
-                    f"({sum(ok for ok, _ in runs)}/{args.worlds}), "
-                    f"mean x reached {x:.0f} m, {time.time() - t0:.0f} s, "
+                    f"{path} {args.group} {v_d} m/s: SR {ok.mean():.2f} "
+                    f"({ok.sum()}/{args.worlds}), "
+                    f"mean x reached {x:.0f} m, successes' mean e_z {climb}, "
+                    f"{time.time() - t0:.0f} s, "
                     f"scenes {scenes.start}-{scenes.stop - 1}",
                     flush=True,
                 )
