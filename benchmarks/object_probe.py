@@ -10,7 +10,11 @@ averaged over offsets and materials; types not in view at a distance are left ou
 
     python benchmarks/object_probe.py ENCODER [ENCODER ...] [--types lamp column ...]
         [--distances 3 5 8 12] [--offsets -2.5 0 2.5] [--materials wood metal fabric]
-        [--json J.json] [--figure F.png]
+        [--json J.json] [--figure F.png] [--views V.png]
+
+`--views` draws what the first encoder is given and answers for the first of `--types`, straight
+ahead at each distance (first material): the camera at the paper's 256x144, the encoder's own
+input, and the true and predicted depth grids side by side.
 
 An encoder is a policy zip (its actor's frozen encoder) or an encoder file (.pt). By default
 every indoor type of the catalog: the training types and the held-out (TU) types.
@@ -122,6 +126,39 @@ def plot(rows: list[dict], names: list[str], distances: list[float], path: str |
     plt.close(fig)
 
 
+def plot_views(
+    encoder: DepthEncoder, type_name: str, distances: list[float], material: str, path: str | Path
+) -> None:
+    """Per distance: the paper-size frame, the encoder's input, true | predicted depth grid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    empty = make_world("empty")
+    fig, axes = plt.subplots(3, len(distances), figsize=(3.6 * len(distances), 6.4), squeeze=False)
+    for j, d in enumerate(distances):
+        parts = catalog.build_object(type_name, EYE_X + d, 0.0, 0.0, 1.0, material)
+        world = dataclasses.replace(empty, primitives=empty.primitives + tuple(parts))
+        image, true = view(world, encoder.image_hw, encoder.grid)
+        big, _ = view(world, (144, 256), encoder.grid)
+        pred = DEPTH_MAX * (1.0 - predict_grids(encoder, image[None])[0])
+        axes[0, j].imshow(big)
+        axes[0, j].set_title(f"{type_name} {d:g} m ahead, 256x144")
+        axes[1, j].imshow(image, interpolation="nearest")
+        axes[1, j].set_title(f"encoder input {image.shape[1]}x{image.shape[0]}")
+        im = axes[2, j].imshow(np.hstack([true, pred]), vmin=0, vmax=DEPTH_MAX, cmap="viridis")
+        axes[2, j].axvline(true.shape[1] - 0.5, color="w", lw=1)
+        axes[2, j].set_title("depth grid: true | predicted")
+        for ax in axes[:, j]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.colorbar(im, ax=axes[2].tolist(), label="depth [m]", shrink=0.8)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("encoders", nargs="+", help="policy zips or encoder files")
@@ -132,6 +169,7 @@ def main() -> None:
     parser.add_argument("--materials", nargs="+", default=["wood", "metal", "fabric"])
     parser.add_argument("--json", help="write every row and the summaries here")
     parser.add_argument("--figure", help="write the lost-share heat map here (.png)")
+    parser.add_argument("--views", help="write the first type's frames and grids here (.png)")
     args = parser.parse_args()
     for t in args.types:
         catalog.check_type(t)
@@ -155,6 +193,9 @@ def main() -> None:
         write_atomic(args.json, json.dumps(out, indent=1))
     if args.figure:
         plot(rows, list(encoders), args.distances, args.figure)
+    if args.views:
+        first = encoders[args.encoders[0]]
+        plot_views(first, args.types[0], args.distances, args.materials[0], args.views)
 
 
 if __name__ == "__main__":
