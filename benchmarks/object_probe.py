@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from crash_view import lost
 
-from mavca import dynamics
+from mavca import dynamics, paper
 from mavca.atomic import write_atomic
 from mavca.envs import TeleopEnv
 from mavca.perception import DEPTH_MAX, predict_grids
@@ -141,10 +141,10 @@ def plot_views(
         parts = catalog.build_object(type_name, EYE_X + d, 0.0, 0.0, 1.0, material)
         world = dataclasses.replace(empty, primitives=empty.primitives + tuple(parts))
         image, true = view(world, encoder.image_hw, encoder.grid)
-        big, _ = view(world, (144, 256), encoder.grid)
+        big, _ = view(world, paper.IMAGE_SIZE, encoder.grid)
         pred = DEPTH_MAX * (1.0 - predict_grids(encoder, image[None])[0])
         axes[0, j].imshow(big)
-        axes[0, j].set_title(f"{type_name} {d:g} m ahead, 256x144")
+        axes[0, j].set_title(f"{type_name} {d:g} m ahead, {big.shape[1]}x{big.shape[0]}")
         axes[1, j].imshow(image, interpolation="nearest")
         axes[1, j].set_title(f"encoder input {image.shape[1]}x{image.shape[0]}")
         im = axes[2, j].imshow(np.hstack([true, pred]), vmin=0, vmax=DEPTH_MAX, cmap="viridis")
