@@ -5,9 +5,9 @@ seeds 2·10^6 ... 2·10^6 + 29; until 2026-12-14 10 from 10^6) at 2 m/s, one tri
 choose between two training routes without looking at Table I, this flies each policy on
 `--worlds` other corridors (seeds from 10^6 + 10, never used for training or for picking a
 checkpoint, never TL/TU/FP/PG) at each speed, one noisy trial each (trial seed k), on two
-worker processes. Beside the SR it prints the successful trials' mean height above the
-operator's line (e_z): outdoors a success can be a flight over the obstacles rather than
-around them, which the SR does not show.
+worker processes. Beside the SR (through the encoder) it prints the successful trials' mean
+height above the operator's line (e_z): outdoors a success can be a flight over the obstacles
+rather than around them, which the SR does not show.
 
     python benchmarks/held_out_check.py POLICY.zip [POLICY.zip ...] [--worlds 30]
 

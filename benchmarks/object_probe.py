@@ -56,6 +56,12 @@ def view(
     return obs["image"], DEPTH_MAX * (1.0 - depth_targets(obs["depth"][None], grid, DEPTH_MAX)[0])
 
 
+def with_object(empty: World, type_name: str, d: float, y: float, material: str) -> World:
+    """The empty corridor with one catalog object (scale 1) d ahead of EYE_X, y to the side."""
+    parts = catalog.build_object(type_name, EYE_X + d, y, 0.0, 1.0, material)
+    return dataclasses.replace(empty, primitives=empty.primitives + tuple(parts))
+
+
 def probe(
     encoders: dict[str, DepthEncoder],
     types: list[str],
@@ -74,9 +80,7 @@ def probe(
     _, background = view(empty, image_hw, grid)
     rows = []
     for type_name, d, y, material in itertools.product(types, distances, offsets, materials_):
-        parts = catalog.build_object(type_name, EYE_X + d, y, 0.0, 1.0, material)
-        world = dataclasses.replace(empty, primitives=empty.primitives + tuple(parts))
-        image, true = view(world, image_hw, grid)
+        image, true = view(with_object(empty, type_name, d, y, material), image_hw, grid)
         cells = true < background - TOLERANCE
         if not cells.any():
             continue
@@ -138,8 +142,7 @@ def plot_views(
     empty = make_world("empty")
     fig, axes = plt.subplots(3, len(distances), figsize=(3.6 * len(distances), 6.4), squeeze=False)
     for j, d in enumerate(distances):
-        parts = catalog.build_object(type_name, EYE_X + d, 0.0, 0.0, 1.0, material)
-        world = dataclasses.replace(empty, primitives=empty.primitives + tuple(parts))
+        world = with_object(empty, type_name, d, 0.0, material)
         image, true = view(world, encoder.image_hw, encoder.grid)
         big, _ = view(world, paper.IMAGE_SIZE, encoder.grid)
         pred = DEPTH_MAX * (1.0 - predict_grids(encoder, image[None])[0])
