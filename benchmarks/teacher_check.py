@@ -3,7 +3,9 @@
 A student can be no better than its teacher. This flies `mavca.expert.Expert` with the cpu
 profile's settings (`warm_start.expert_*`) on the held-out scenes of `held_out_check.py` (same
 groups, scenes and trial seeds k), one noisy trial each, on `mavca/TeleopGrid-v0` (the expert
-needs no rendered frame), on `--workers` processes.
+needs no rendered frame), on `--workers` processes. Beside the SR it prints the successful
+trials' mean height above the line (e_z), as `held_out_check.py` does for a student: the expert
+climbs where the scene is cluttered, and a student that imitates it inherits that height.
 
     python benchmarks/teacher_check.py [--worlds 30] [--first 0] [--group train]
         [--speeds 2.0 3.0 3.5]
@@ -27,19 +29,22 @@ from mavca.gridenv import TeleopGridEnv
 from mavca.profiles import load_profile
 
 
-def trial(args: tuple[str, int, float]) -> tuple[bool, float, float]:
-    """(success, x reached, seconds per step) of the expert on scene k of a group."""
+def trial(args: tuple[str, int, float]) -> tuple[bool, float, float, float]:
+    """(success, x reached, seconds per step, mean height above the line after each step) of
+    the expert on scene k of a group."""
     group, k, v_d = args
     expert = load_profile("cpu").warm_start.expert()
     env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
     obs, info = env.reset(seed=k)
     expert.reset(info["world"])
-    t0, steps, done = time.perf_counter(), 0, False
+    t0, steps, done, heights = time.perf_counter(), 0, False, []
     while not done:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         steps, done = steps + 1, terminated or truncated
+        heights.append(float(obs["state"][2]))  # e_z of e_p = p - p_r
     env.close()
-    return bool(metrics.success(info)), float(env.state.p[0]), (time.perf_counter() - t0) / steps
+    seconds = (time.perf_counter() - t0) / steps
+    return bool(metrics.success(info)), float(env.state.p[0]), seconds, float(np.mean(heights))
 
 
 def main() -> None:
@@ -51,10 +56,13 @@ def main() -> None:
         for v_d in args.speeds:
             t0 = time.time()
             runs = list(pool.map(trial, [(args.group, k, v_d) for k in scenes]))
-            ok = [r[0] for r in runs]
+            ok = np.array([r[0] for r in runs])
+            e_z = np.array([r[3] for r in runs])
+            climb = f"{e_z[ok].mean():+.2f} m" if ok.any() else "-"
             print(
-                f"expert, {args.group} {v_d} m/s: SR {np.mean(ok):.2f} ({sum(ok)}/{len(ok)}), "
+                f"expert, {args.group} {v_d} m/s: SR {ok.mean():.2f} ({ok.sum()}/{len(ok)}), "
                 f"mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
+                f"successes' mean e_z {climb}, "
                 f"{1000 * np.mean([r[2] for r in runs]):.1f} ms a step, "
                 f"{time.time() - t0:.0f} s, scenes {scenes.start}-{scenes.stop - 1}",
                 flush=True,
