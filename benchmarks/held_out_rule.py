@@ -11,10 +11,12 @@ from the playgrounds (1-1.5 m) reads higher without climbing.
     python benchmarks/held_out_check.py P.zip --worlds 60 --first 180 > P.log
     for g in tu fp pg; do python benchmarks/held_out_check.py P.zip --worlds 40 --first 60 \
         --group $g >> P.log; done
-    python benchmarks/held_out_rule.py P.log [Q.log ...]
+    python benchmarks/held_out_rule.py P.log [NAME=Q.log ...] [--figure heights.png]
 
 Each log holds one policy's lines (all four groups, each at the same three speeds); a log that
-lacks a group is reported incomplete, with no rule.
+lacks a group is reported incomplete, with no rule. `teacher_check.py` logs read the same way
+(the expert's lines). `--figure` draws, per group, each log's SR (mean over the speeds) above
+its successes' mean height: a gain that comes with a climb shows as both bars rising.
 """
 
 from __future__ import annotations
@@ -55,16 +57,50 @@ def success_height(rows: dict, groups: tuple[str, ...]) -> float | None:
     return sum(k * ez for k, ez in pairs) / total if total else None
 
 
+def plot(named: list[tuple[str, dict]], path: str | Path) -> None:
+    """Per group, each log's SR (mean over speeds) and its successes' mean e_z, as bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    groups = [g for g in WEIGHTS if any(g in rows for _, rows in named)]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    width = 0.8 / len(named)
+    for i, (name, rows) in enumerate(named):
+        x = np.arange(len(groups)) + (i - (len(named) - 1) / 2) * width
+        sr = [np.mean([k / n for _, k, n, _ in rows[g]]) if g in rows else np.nan for g in groups]
+        ez = [success_height(rows, (g,)) for g in groups]
+        top.bar(x, sr, width, label=name)
+        bottom.bar(x, [np.nan if e is None else e for e in ez], width)
+    top.set(ylabel="SR (mean over speeds)", ylim=(0, 1.05))
+    top.legend(fontsize=7, ncol=3, loc="lower center", bbox_to_anchor=(0.5, 1.0))
+    bottom.set(ylabel="successes' mean e_z [m]")
+    bottom.set_xticks(range(len(groups)), [GROUP_NAMES[g] for g in groups])
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+GROUP_NAMES = {"train": "corridors", "tu": "TU-like", "fp": "FP-like", "pg": "PG-like"}
+
+
 def _fmt(height: float | None) -> str:
     return "-" if height is None else f"{height:+.2f} m"
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("logs", nargs="+", type=Path, help="held_out_check.py logs, one a policy")
+    parser.add_argument("logs", nargs="+", help="held_out_check.py logs, one a policy: [NAME=]PATH")
+    parser.add_argument("--figure", help="write the SR and height bars here (.png)")
     args = parser.parse_args(argv)
-    for path in args.logs:
+    named = []
+    for given in args.logs:
+        name, _, path = given.rpartition("=")
+        path = Path(path)
         rows = read_log(path.read_text())
+        named.append((name or path.stem, rows))
         rates = " | ".join(
             f"{g} " + " / ".join(f"{k / n:.2f}" for _, k, n, _ in rows[g]) for g in rows
         )
@@ -77,6 +113,8 @@ def main(argv: list[str] | None = None) -> None:
             for name, groups in (("outdoor", ("fp", "pg")), ("fp", ("fp",)), ("pg", ("pg",)))
         )
         print(f"{path}: {rates} | {value} | successes' e_z: {heights}")
+    if args.figure:
+        plot(named, args.figure)
 
 
 if __name__ == "__main__":
