@@ -85,6 +85,11 @@ def trial(args: tuple[str, str, int, float]) -> tuple[bool, float, float]:
     return bool(run["success"]), float(run["x"]), float(np.mean(run["e_z"]))
 
 
+def success_height(ok: np.ndarray, e_z: np.ndarray) -> str:
+    """The successful trials' mean height above the line, as the logs print it ("-": none)."""
+    return f"{e_z[ok].mean():+.2f} m" if ok.any() else "-"
+
+
 def true_grid(paths: list[str], group: str, scenes: range, speeds: list[float]) -> None:
     """Each policy's actor on the true grid of the same held-out scenes and trial seeds."""
     from mavca.heldout import fly_true_grid
@@ -140,8 +145,7 @@ def main() -> None:
                 runs = list(pool.map(trial, jobs))
                 ok = np.array([r[0] for r in runs])
                 x = np.mean([r[1] for r in runs])
-                e_z = np.array([r[2] for r in runs])
-                climb = f"{e_z[ok].mean():+.2f} m" if ok.any() else "-"
+                climb = success_height(ok, np.array([r[2] for r in runs]))
                 print(
                     f"{path} {args.group} {v_d} m/s: SR {ok.mean():.2f} "
                     f"({ok.sum()}/{args.worlds}), "

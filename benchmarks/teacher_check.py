@@ -22,6 +22,7 @@ from held_out_check import (  # benchmarks/held_out_check.py, beside this
     add_scene_arguments,
     held_out_world,
     scene_range,
+    success_height,
 )
 
 from mavca import metrics
@@ -57,8 +58,7 @@ def main() -> None:
             t0 = time.time()
             runs = list(pool.map(trial, [(args.group, k, v_d) for k in scenes]))
             ok = np.array([r[0] for r in runs])
-            e_z = np.array([r[3] for r in runs])
-            climb = f"{e_z[ok].mean():+.2f} m" if ok.any() else "-"
+            climb = success_height(ok, np.array([r[3] for r in runs]))
             print(
                 f"expert, {args.group} {v_d} m/s: SR {ok.mean():.2f} ({ok.sum()}/{len(ok)}), "
                 f"mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
