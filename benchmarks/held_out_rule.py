@@ -26,38 +26,47 @@ import re
 from pathlib import Path
 
 WEIGHTS = {"train": 4, "tu": 4, "fp": 1, "pg": 1}
+GROUP_NAMES = {"train": "corridors", "tu": "TU-like", "fp": "FP-like", "pg": "PG-like"}
 LINE = re.compile(
     r"(?P<group>train|tu|fp|pg|hb) (?P<speed>[\d.]+) m/s: SR [\d.]+ \((?P<k>\d+)/(?P<n>\d+)\)"
     r".*?successes' mean e_z (?P<ez>[+-][\d.]+|-)"
 )
 
 
-def read_log(text: str) -> dict[str, list[tuple[float, int, int, float | None]]]:
-    """Per group, the (speed, successes, trials, successes' mean e_z or None) of every line."""
-    rows: dict[str, list[tuple[float, int, int, float | None]]] = {}
+# per group, the (speed, successes, trials, successes' mean e_z or None) of every line
+Rows = dict[str, list[tuple[float, int, int, float | None]]]
+
+
+def read_log(text: str) -> Rows:
+    """The rows of every held_out_check / teacher_check line in a log."""
+    rows: Rows = {}
     for m in LINE.finditer(text):
         ez = None if m["ez"] == "-" else float(m["ez"])
         rows.setdefault(m["group"], []).append((float(m["speed"]), int(m["k"]), int(m["n"]), ez))
     return rows
 
 
-def rule(rows: dict[str, list[tuple[float, int, int, float | None]]]) -> float:
+def group_sr(rows: Rows, group: str) -> float:
+    """A group's SR averaged over its speeds."""
+    return sum(k / n for _, k, n, _ in rows[group]) / len(rows[group])
+
+
+def rule(rows: Rows) -> float:
     """The 4 / 4 / 1 / 1 weighted mean of the groups' SR averaged over their speeds."""
     missing = [g for g in WEIGHTS if g not in rows]
     if missing:
         raise ValueError(f"no lines for group(s) {', '.join(missing)}")
-    mean = {g: sum(k / n for _, k, n, _ in rows[g]) / len(rows[g]) for g in WEIGHTS}
-    return sum(WEIGHTS[g] * mean[g] for g in WEIGHTS) / sum(WEIGHTS.values())
+    return sum(WEIGHTS[g] * group_sr(rows, g) for g in WEIGHTS) / sum(WEIGHTS.values())
 
 
-def success_height(rows: dict, groups: tuple[str, ...]) -> float | None:
+def success_height(rows: Rows, groups: tuple[str, ...]) -> float | None:
     """Successes' mean e_z over `groups` and speeds, each line weighted by its successes."""
     pairs = [(k, ez) for g in groups for _, k, _, ez in rows.get(g, []) if ez is not None]
     total = sum(k for k, _ in pairs)
     return sum(k * ez for k, ez in pairs) / total if total else None
 
 
-def plot(named: list[tuple[str, dict]], path: str | Path) -> None:
+def plot(named: list[tuple[str, Rows]], path: str | Path) -> None:
     """Per group, each log's SR (mean over speeds) and its successes' mean e_z, as bars."""
     import matplotlib
 
@@ -70,7 +79,7 @@ def plot(named: list[tuple[str, dict]], path: str | Path) -> None:
     width = 0.8 / len(named)
     for i, (name, rows) in enumerate(named):
         x = np.arange(len(groups)) + (i - (len(named) - 1) / 2) * width
-        sr = [np.mean([k / n for _, k, n, _ in rows[g]]) if g in rows else np.nan for g in groups]
+        sr = [group_sr(rows, g) if g in rows else np.nan for g in groups]
         ez = [success_height(rows, (g,)) for g in groups]
         top.bar(x, sr, width, label=name)
         bottom.bar(x, [np.nan if e is None else e for e in ez], width)
@@ -81,9 +90,6 @@ def plot(named: list[tuple[str, dict]], path: str | Path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
-
-
-GROUP_NAMES = {"train": "corridors", "tu": "TU-like", "fp": "FP-like", "pg": "PG-like"}
 
 
 def _fmt(height: float | None) -> str:
@@ -109,8 +115,8 @@ def main(argv: list[str] | None = None) -> None:
         except ValueError as err:
             value = f"incomplete ({err})"
         heights = ", ".join(
-            f"{name} {_fmt(success_height(rows, groups))}"
-            for name, groups in (("outdoor", ("fp", "pg")), ("fp", ("fp",)), ("pg", ("pg",)))
+            f"{label} {_fmt(success_height(rows, groups))}"
+            for label, groups in (("outdoor", ("fp", "pg")), ("fp", ("fp",)), ("pg", ("pg",)))
         )
         print(f"{path}: {rates} | {value} | successes' e_z: {heights}")
     if args.figure:
