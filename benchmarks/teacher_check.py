@@ -8,7 +8,10 @@ trials' mean height above the line (e_z), as `held_out_check.py` does for a stud
 climbs where the scene is cluttered, and a student that imitates it inherits that height.
 
     python benchmarks/teacher_check.py [--worlds 30] [--first 0] [--group train]
-        [--speeds 2.0 3.0 3.5]
+        [--speeds 2.0 3.0 3.5] [--clearance-gain G]
+
+`--clearance-gain` flies the expert with another `expert_clearance_gain` than the profile's
+(how much room it keeps), the rest of its settings unchanged.
 """
 
 from __future__ import annotations
@@ -26,15 +29,19 @@ from held_out_check import (  # benchmarks/held_out_check.py, beside this
 )
 
 from mavca import metrics
+from mavca.expert import Expert
 from mavca.gridenv import TeleopGridEnv
 from mavca.profiles import load_profile
 
 
-def trial(args: tuple[str, int, float]) -> tuple[bool, float, float, float]:
+def trial(args: tuple[str, int, float, float | None]) -> tuple[bool, float, float, float]:
     """(success, x reached, seconds per step, mean height above the line after each step) of
-    the expert on scene k of a group."""
-    group, k, v_d = args
-    expert = load_profile("cpu").warm_start.expert()
+    the expert on scene k of a group (with clearance gain `gain`, None: the profile's)."""
+    group, k, v_d, gain = args
+    settings = load_profile("cpu").warm_start.expert_settings()
+    if gain is not None:
+        settings["clearance_gain"] = gain
+    expert = Expert(**settings)
     env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
     obs, info = env.reset(seed=k)
     expert.reset(info["world"])
@@ -51,16 +58,19 @@ def trial(args: tuple[str, int, float]) -> tuple[bool, float, float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_scene_arguments(parser)
+    parser.add_argument("--clearance-gain", type=float, default=None, help="default: the profile's")
     args = parser.parse_args()
     scenes = scene_range(parser, args)
+    name = "" if args.clearance_gain is None else f" (clearance gain {args.clearance_gain:g})"
     with ProcessPoolExecutor(args.workers) as pool:
         for v_d in args.speeds:
             t0 = time.time()
-            runs = list(pool.map(trial, [(args.group, k, v_d) for k in scenes]))
+            jobs = [(args.group, k, v_d, args.clearance_gain) for k in scenes]
+            runs = list(pool.map(trial, jobs))
             ok = np.array([r[0] for r in runs])
             climb = success_height(ok, np.array([r[3] for r in runs]))
             print(
-                f"expert, {args.group} {v_d} m/s: SR {ok.mean():.2f} ({ok.sum()}/{len(ok)}), "
+                f"expert{name}, {args.group} {v_d} m/s: SR {ok.mean():.2f} ({ok.sum()}/{len(ok)}), "
                 f"mean x reached {np.mean([r[1] for r in runs]):.0f} m, "
                 f"successes' mean e_z {climb}, "
                 f"{1000 * np.mean([r[2] for r in runs]):.1f} ms a step, "
