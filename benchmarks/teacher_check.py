@@ -29,19 +29,23 @@ from held_out_check import (  # benchmarks/held_out_check.py, beside this
 )
 
 from mavca import metrics
-from mavca.expert import Expert
 from mavca.gridenv import TeleopGridEnv
-from mavca.profiles import load_profile
+from mavca.profiles import Profile, load_profile, with_changes
+
+
+def teacher_profile(gain: float | None) -> Profile:
+    """The cpu profile, with `warm_start.expert_clearance_gain` set to `gain` unless None
+    (checked as the profile checks it: a ValueError for a negative gain)."""
+    if gain is None:
+        return load_profile("cpu")
+    return with_changes("cpu", warm_start={"expert_clearance_gain": gain})
 
 
 def trial(args: tuple[str, int, float, float | None]) -> tuple[bool, float, float, float]:
     """(success, x reached, seconds per step, mean height above the line after each step) of
     the expert on scene k of a group (with clearance gain `gain`, None: the profile's)."""
     group, k, v_d, gain = args
-    settings = load_profile("cpu").warm_start.expert_settings()
-    if gain is not None:
-        settings["clearance_gain"] = gain
-    expert = Expert(**settings)
+    expert = teacher_profile(gain).warm_start.expert()
     env = TeleopGridEnv(world=held_out_world(group, k), v_d=v_d)
     obs, info = env.reset(seed=k)
     expert.reset(info["world"])
@@ -61,6 +65,7 @@ def main() -> None:
     parser.add_argument("--clearance-gain", type=float, default=None, help="default: the profile's")
     args = parser.parse_args()
     scenes = scene_range(parser, args)
+    teacher_profile(args.clearance_gain)  # a bad gain fails here, not in every worker
     name = "" if args.clearance_gain is None else f" (clearance gain {args.clearance_gain:g})"
     with ProcessPoolExecutor(args.workers) as pool:
         for v_d in args.speeds:
