@@ -11,6 +11,7 @@ shipped cpu policies carry the domain-randomized one that way, docs/training.md)
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import tempfile
@@ -50,31 +51,62 @@ def save_compressed(model, path: str | Path) -> None:  # noqa: ANN001 (an SB3 mo
         copy_compressed(saved, path)
 
 
-def replace_encoder(policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path) -> None:
+def replace_encoder(
+    policy_zip: str | Path, encoder_path: str | Path, out_zip: str | Path, any_layers: bool = False
+) -> None:
     """Write a copy of a saved SAC policy whose frozen encoders (actor, critic and target
     critic) carry the weights of the encoder file `encoder_path` (`save_depth_encoder`); the
     heads are unchanged, so the control reads the new encoder's grid. Written atomically, its
     members LZMA-compressed as shipped policies are (`save_compressed`).
-    ValueError if the policy has no frozen encoder or its architecture differs."""
+
+    By default the new encoder must have the same layers (a swap of weights). `any_layers`
+    lets its convolutions differ (width, depth, kernels) as long as its image size, grid and
+    head agree, so the heads read the same grid; the copy then builds the new layers when
+    loaded, and the actor's optimizer is rebuilt over them (the heads' Adam moments kept).
+    ValueError if the policy has no frozen encoder or the architectures do not agree."""
     from stable_baselines3 import SAC
 
-    from mavca.policy import encoder_architecture, frozen_encoders, load_depth_encoder
+    from mavca.policy import (
+        PretrainedEncoderExtractor,
+        encoder_architecture,
+        encoder_config,
+        frozen_encoders,
+        load_depth_encoder,
+    )
 
     model = SAC.load(str(policy_zip), device="cpu")
     new = load_depth_encoder(encoder_path)
     targets = frozen_encoders(model)
     if not targets:
         raise ValueError(f"{policy_zip}: no frozen DepthEncoder (extractor 'pretrained')")
+    extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
     for encoder in targets:
-        if encoder_architecture(encoder) != encoder_architecture(new):
+        mine = encoder_architecture(encoder)
+        theirs = encoder_architecture(new)
+        if mine[:3] != theirs[:3] or (mine != theirs and not any_layers):
             raise ValueError(
                 f"{encoder_path}: encoder for images {new.image_hw}, grid {new.grid}, head "
                 f"{new.head_kind!r}; {policy_zip} needs {encoder.image_hw}, {encoder.grid}, "
-                f"{encoder.head_kind!r} with the same layers"
+                f"{encoder.head_kind!r}" + ("" if any_layers else " with the same layers")
             )
-        encoder.load_state_dict(new.state_dict())
+    if any_layers:
+        extractors = {
+            id(m): m for m in model.policy.modules() if isinstance(m, PretrainedEncoderExtractor)
+        }
+        for extractor in extractors.values():
+            extractor.encoder = copy.deepcopy(new).requires_grad_(False).eval()
+        config = encoder_config(new)
+        layers = {k: config[k] for k in ("channels", "kernels", "strides")}
+        extractor_kwargs["encoder_kwargs"] = {**extractor_kwargs["encoder_kwargs"], **layers}
+        model.policy.features_extractor_kwargs = extractor_kwargs
+        old = model.actor.optimizer
+        model.actor.optimizer = type(old)(model.actor.parameters(), **old.defaults)
+        for param, state in old.state.items():
+            model.actor.optimizer.state[param] = state  # the heads' tensors are the same objects
+    else:
+        for encoder in targets:
+            encoder.load_state_dict(new.state_dict())
     # the weights travel in the zip: a copy naming an encoder file would load that file's
-    extractor_kwargs = model.policy_kwargs.get("features_extractor_kwargs", {})
     extractor_kwargs.pop("encoder_path", None)
     save_compressed(model, out_zip)
 

@@ -341,9 +341,9 @@ class DepthEncoder(nn.Module):
         return [m for m in convs if isinstance(m, nn.Conv2d)]
 
 
-def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> None:
-    """Save the encoder's weights and constructor arguments in one torch file."""
-    config = {
+def encoder_config(encoder: DepthEncoder) -> dict[str, Any]:
+    """The constructor arguments that rebuild `encoder` (`DepthEncoder(**config)`), as lists."""
+    return {
         "image_hw": list(encoder.image_hw),
         "grid": list(encoder.grid),
         "channels": [m.out_channels for m in encoder.conv_layers()],
@@ -352,6 +352,11 @@ def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> 
         "embed_dim": encoder.embed_dim,
         "head": encoder.head_kind,
     }
+
+
+def save_depth_encoder(encoder: DepthEncoder, path: str | Path, **meta: Any) -> None:
+    """Save the encoder's weights and constructor arguments in one torch file."""
+    config = encoder_config(encoder)
     with atomic_path(path) as tmp:  # a killed run leaves no half encoder to resume from
         th.save({"config": config, "state_dict": encoder.state_dict(), "meta": meta}, tmp)
 

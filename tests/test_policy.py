@@ -20,6 +20,7 @@ from mavca.policy import (
     load_depth_encoder,
     load_resnet34_weights,
     save_depth_encoder,
+    to_nchw,
 )
 from mavca.vecenv import encode_batch
 
@@ -382,4 +383,42 @@ def test_replace_encoder_swaps_every_frozen_copy_and_nothing_else(tmp_path):
     save_depth_encoder(other, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="same layers"):
         replace_encoder(tmp_path / "out.zip", tmp_path / "other.pt", tmp_path / "bad.zip")
+    assert not (tmp_path / "bad.zip").exists()
+
+
+def test_replace_encoder_with_other_layers_builds_them_and_keeps_the_heads(tmp_path):
+    from mavca.models import replace_encoder
+    from mavca.policy import frozen_encoders
+
+    model, kwargs = tiny_pretrained_sac(tmp_path)
+    model.save(tmp_path / "policy.zip")
+    th.manual_seed(2)
+    wide = DepthEncoder(
+        (24, 32), **{**kwargs, "channels": (8, 6, 6), "kernels": (3, 3, 3), "strides": (2, 2, 1)}
+    )
+    save_depth_encoder(wide, tmp_path / "wide.pt")
+    replace_encoder(
+        tmp_path / "policy.zip", tmp_path / "wide.pt", tmp_path / "out.zip", any_layers=True
+    )
+    (tmp_path / "old.pt").unlink()
+    out = SAC.load(tmp_path / "out.zip", device="cpu")
+    assert out.policy_kwargs["features_extractor_kwargs"]["encoder_kwargs"]["channels"] == [8, 6, 6]
+    encoders = frozen_encoders(out)
+    assert len(encoders) == 2 and all(not p.requires_grad for e in encoders for p in e.parameters())
+    for encoder in encoders:
+        assert all(th.equal(encoder.state_dict()[k], v) for k, v in wide.state_dict().items())
+    heads = {k: v for k, v in model.policy.state_dict().items() if ".encoder." not in k}
+    assert all(th.equal(out.policy.state_dict()[k], v) for k, v in heads.items())
+    obs = SpacesEnv().reset(seed=0)[0]
+    with th.no_grad():  # the heads read the new encoder's grid: the actor's mean by hand
+        image = to_nchw(th.as_tensor(obs["image"])[None], False)
+        feature = th.cat([wide.eval().embed(image), th.as_tensor(obs["state"])[None]], 1)
+        mean = out.actor.mu(out.actor.latent_pi(feature))
+    np.testing.assert_allclose(out.predict(obs, deterministic=True)[0], th.tanh(mean)[0], atol=1e-5)
+    other_grid = DepthEncoder((24, 32), **{**kwargs, "grid": (1, 8)})
+    save_depth_encoder(other_grid, tmp_path / "grid.pt")
+    with pytest.raises(ValueError, match="grid"):
+        replace_encoder(
+            tmp_path / "out.zip", tmp_path / "grid.pt", tmp_path / "bad.zip", any_layers=True
+        )
     assert not (tmp_path / "bad.zip").exists()
