@@ -234,14 +234,29 @@ def pretrain_encoder(
     return report
 
 
+# pretrain settings the frames do not depend on: the fit's and the encoder's architecture
+FIT_ONLY = ("epochs", "batch_size", "learning_rate", "val_fraction")
+ARCHITECTURE_ONLY = ("channels", "kernels", "strides", "embed_dim", "head")
+
+
 def _collection_key(profile: Profile) -> str:
-    """What the frames depend on: the pretrain section less the fit's own settings."""
+    """What the frames depend on: the pretrain section less the fit's own settings and the
+    encoder's architecture."""
     fields = dataclasses.asdict(profile.pretrain)
-    for fit_only in ("epochs", "batch_size", "learning_rate", "val_fraction"):
-        fields.pop(fit_only)
+    for key in FIT_ONLY + ARCHITECTURE_ONLY:
+        fields.pop(key)
     return json.dumps(
         {"image_size": list(profile.env.image_size), **fields}, sort_keys=True, default=list
     )
+
+
+def _same_collection(stored_key: str, key: str) -> bool:
+    """Whether a cache's key names this collection; caches written before the architecture
+    left the key still carry it, and it is ignored."""
+    stored = json.loads(stored_key)
+    for arch in ARCHITECTURE_ONLY:
+        stored.pop(arch, None)
+    return stored == json.loads(key)
 
 
 def cached_frames(
@@ -254,7 +269,7 @@ def cached_frames(
     key = _collection_key(profile)
     if path is not None and Path(path).exists():
         with np.load(path) as z:
-            if str(z["key"]) != key:
+            if not _same_collection(str(z["key"]), key):
                 raise ValueError(f"{path} holds frames of other collection settings: {z['key']}")
             return z["images"], z["targets"]
     images, targets = collect_depth_frames(profile, pre.n_frames, pre.seed, progress)

@@ -154,13 +154,20 @@ def test_frames_cache_is_reused_and_refused_for_other_settings(tmp_path):
     assert images.shape[0] == 12 and cache.exists()
     mtime = cache.stat().st_mtime_ns
     # the fit's own settings (epochs, learning rate) do not change the frames: read back
-    again = fake("smoke", pretrain={**small, "learning_rate": 1e-4, "epochs": 3})
+    # nor does the encoder's architecture (a wider encoder is fitted on the same frames)
+    again = fake(
+        "smoke", pretrain={**small, "learning_rate": 1e-4, "epochs": 3, "channels": [8, 8, 8]}
+    )
     images2, targets2 = pretrain.cached_frames(again, cache)
     assert cache.stat().st_mtime_ns == mtime
     np.testing.assert_array_equal(images, images2)
     np.testing.assert_array_equal(targets, targets2)
     with pytest.raises(ValueError, match="other collection settings"):
         pretrain.cached_frames(fake("smoke", pretrain={**small, "seed": 5}), cache)
+    # a cache written when the key still named the architecture is read as well
+    old_key = {**json.loads(pretrain._collection_key(p)), "channels": [32, 64, 64]}
+    np.savez(cache, images=images, targets=targets, key=np.array(json.dumps(old_key)))
+    np.testing.assert_array_equal(pretrain.cached_frames(again, cache)[0], images)
 
 
 @pytest.mark.slow
