@@ -99,10 +99,16 @@ def replace_encoder(
         layers = {k: config[k] for k in ("channels", "kernels", "strides")}
         extractor_kwargs["encoder_kwargs"] = {**extractor_kwargs["encoder_kwargs"], **layers}
         model.policy.features_extractor_kwargs = extractor_kwargs
-        old = model.actor.optimizer
-        model.actor.optimizer = type(old)(model.actor.parameters(), **old.defaults)
-        for param, state in old.state.items():
-            model.actor.optimizer.state[param] = state  # the heads' tensors are the same objects
+        replaced = {id(p) for encoder in targets for p in encoder.parameters()}
+        for net in (model.actor, model.critic):  # a critic holds the encoder if not shared
+            old = net.optimizer
+            if not any(id(p) in replaced for g in old.param_groups for p in g["params"]):
+                continue
+            net.optimizer = type(old)(net.parameters(), **old.defaults)  # as SB3 builds it
+            kept = {id(p) for p in net.parameters()}
+            for param, state in old.state.items():
+                if id(param) in kept:  # the heads' tensors are the same objects
+                    net.optimizer.state[param] = state
     else:
         for encoder in targets:
             encoder.load_state_dict(new.state_dict())

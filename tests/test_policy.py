@@ -391,6 +391,11 @@ def test_replace_encoder_with_other_layers_builds_them_and_keeps_the_heads(tmp_p
     from mavca.policy import frozen_encoders
 
     model, kwargs = tiny_pretrained_sac(tmp_path)
+    obs = SpacesEnv().reset(seed=0)[0]
+    observation = model.policy.obs_to_tensor(obs)[0]
+    model.actor(observation).sum().backward()  # one Adam step: the heads get moments
+    model.actor.optimizer.step()
+    moments = [v["exp_avg"] for v in model.actor.optimizer.state.values()]
     model.save(tmp_path / "policy.zip")
     th.manual_seed(2)
     wide = DepthEncoder(
@@ -409,7 +414,9 @@ def test_replace_encoder_with_other_layers_builds_them_and_keeps_the_heads(tmp_p
         assert all(th.equal(encoder.state_dict()[k], v) for k, v in wide.state_dict().items())
     heads = {k: v for k, v in model.policy.state_dict().items() if ".encoder." not in k}
     assert all(th.equal(out.policy.state_dict()[k], v) for k, v in heads.items())
-    obs = SpacesEnv().reset(seed=0)[0]
+    kept = [v["exp_avg"] for v in out.actor.optimizer.state.values()]
+    assert moments and len(kept) == len(moments)
+    assert all(th.equal(a, b) for a, b in zip(kept, moments, strict=True))
     with th.no_grad():  # the heads read the new encoder's grid: the actor's mean by hand
         image = to_nchw(th.as_tensor(obs["image"])[None], False)
         feature = th.cat([wide.eval().embed(image), th.as_tensor(obs["state"])[None]], 1)
