@@ -62,7 +62,8 @@ def replace_encoder(
     By default the new encoder must have the same layers (a swap of weights). `any_layers`
     lets its convolutions differ (width, depth, kernels) as long as its image size, grid and
     head agree, so the heads read the same grid; the copy then builds the new layers when
-    loaded, and the actor's optimizer is rebuilt over them (the heads' Adam moments kept).
+    loaded, and each optimizer that held the old encoder (the actor's) is rebuilt over them, the
+    heads' Adam moments kept.
     ValueError if the policy has no frozen encoder or the architectures do not agree."""
     from stable_baselines3 import SAC
 
