@@ -96,9 +96,8 @@ def replace_encoder(
         }
         for extractor in extractors.values():
             extractor.encoder = copy.deepcopy(new).requires_grad_(False).eval()
-        config = encoder_config(new)
-        layers = {k: config[k] for k in ("channels", "kernels", "strides")}
-        extractor_kwargs["encoder_kwargs"] = {**extractor_kwargs["encoder_kwargs"], **layers}
+        config = {k: v for k, v in encoder_config(new).items() if k != "image_hw"}
+        extractor_kwargs["encoder_kwargs"] = config  # grid, embed and head as before (checked)
         model.policy.features_extractor_kwargs = extractor_kwargs
         replaced = {id(p) for encoder in targets for p in encoder.parameters()}
         for net in (model.actor, model.critic):  # a critic holds the encoder if not shared
