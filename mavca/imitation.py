@@ -27,15 +27,18 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import torch as th
+import yaml
 from gymnasium import spaces
 
 from mavca import stopping
+from mavca.atomic import atomic_path, write_atomic
 from mavca.envs import TeleopEnv
 from mavca.expert import Expert
 from mavca.pretrain import fit_depth_encoder
@@ -240,12 +243,17 @@ def warm_start(
     profile: str | Profile,
     out_dir: str | Path,
     log=print,  # noqa: ANN001
+    resume: bool = False,
 ) -> dict:
     """The whole route (module docstring), as the profile's `warm_start` section says. Writes to
     out_dir: encoder.pt, warm_model.zip (SAC on features, actor fitted), warm_policy.zip (the
     same as a pixel policy), transitions.npz (every step flown, for SAC's replay buffer) and
-    warm_start.json (every round's numbers)."""
-    from mavca.atomic import write_atomic
+    warm_start.json (every round's numbers).
+
+    Each stage (demonstrations, the encoder's fit, every DAgger round with its refit, the last
+    refit) ends with a checkpoint in out_dir/warm_state (`WarmState`), removed once the route
+    is done: `resume=True` continues an interrupted run after its last finished stage, with the
+    result an uninterrupted run gives. Without it, a run's leftover state is a ValueError."""
     from mavca.policy import save_depth_encoder
     from mavca.sac import export_pixel_policy
 
@@ -256,30 +264,48 @@ def warm_start(
     th.set_num_threads(prof.torch_threads)  # as mavca.train, also when run on its own
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    state = WarmState(out / WARM_STATE)
+    report = state.open(prof, resume)
+    if "resumed_at" in report:
+        log(f"[warm] resumed after {last_stage(report)} ({report['seconds']:.0f} s)")
     common = collect_kwargs(prof)
-    report: dict = {"rounds": []}
-    t0 = time.time()
-
-    demos = collect_demonstrations(prof, ws.demo_steps, ws.workers, prof.seed)
-    report["demos"] = {
-        "steps": len(demos["action"]),
-        "episodes": int(demos["stats"][0]),
-        "successes": int(demos["stats"][1]),
-        "seconds": time.time() - t0,
-    }
-    log(f"[warm] demos: {report['demos']}")
-    encoder, enc_report = fit_depth_encoder(demos["image"], demos["target"], prof)
-    encoder_path = out / "encoder.pt"
-    save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
-    report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
-    log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
-
     keep = ws.refit_epochs > 0 or ws.refit_round_epochs > 0  # frames and depth targets
-    rounds = [_flown(demos, encoder, keep_frames=keep)]
+    encoder_path = out / "encoder.pt"
+    t0 = time.time() - report.get("seconds", 0.0)
+
+    if "demos" in report:
+        demos = state.load_round(0)
+    else:
+        demos = collect_demonstrations(prof, ws.demo_steps, ws.workers, prof.seed)
+        report["demos"] = {
+            "steps": len(demos["action"]),
+            "episodes": int(demos["stats"][0]),
+            "successes": int(demos["stats"][1]),
+            "seconds": time.time() - t0,
+        }
+        demos = _flown(demos, None, keep_frames=True)  # the encoder's fit needs the frames
+        state.save_round(0, demos)
+        state.commit(report, time.time() - t0)
+        log(f"[warm] demos: {report['demos']}")
+    done = [row for row in report["rounds"] if row["round"] != "refit"]
+    if "encoder" in report:  # resumed: the encoder, features and actor of the last stage
+        rounds = [_flown(demos, None, keep_frames=keep)]
+        rounds += [state.load_round(k) for k in range(1, min(len(done), ws.dagger_rounds) + 1)]
+        encoder = state.restore(encoder_path, rounds)
+    else:
+        encoder, enc_report = fit_depth_encoder(demos["image"], demos["target"], prof)
+        save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
+        report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
+        log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
+        rounds = [_flown(demos, encoder, keep_frames=keep)]
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
     actor = Actor(model.policy.actor)
-    for r in range(ws.dagger_rounds + 1):
+    if done:
+        state.load_actor(actor)
+    else:
+        state.commit(report, time.time() - t0, (encoder_path, rounds, actor))
+    for r in range(len(done), ws.dagger_rounds + 1):
         row = {"round": r, **_fit_round(actor, rounds, ws, seed=prof.seed + r)}
         if r < ws.dagger_rounds:
             actor_path = out / "actor.pt"
@@ -297,6 +323,7 @@ def warm_start(
             rounds.append(_flown(fresh, None, keep_frames=keep))
             row.update(episodes=int(fresh["stats"][0]), successes=int(fresh["stats"][1]))
             del fresh
+            state.save_round(r + 1, rounds[-1])
             if ws.refit_round_epochs > 0 and r + 1 < ws.dagger_rounds:
                 encoder, enc_report = refit_encoder(
                     rounds, encoder, prof, ws.refit_round_epochs, encoder_path
@@ -304,15 +331,17 @@ def warm_start(
                 row["encoder_val_r2"] = enc_report["val_r2"]
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
+        state.commit(report, time.time() - t0, (encoder_path, rounds, actor))
         log(f"[warm] round {row}")
 
-    if ws.refit_epochs > 0:
+    if ws.refit_epochs > 0 and "refit" not in report:
         encoder, enc_report = refit_encoder(rounds, encoder, prof, ws.refit_epochs, encoder_path)
         report["refit"] = {k: v for k, v in enc_report.items() if k != "history"}
         seed = prof.seed + ws.dagger_rounds + 1
         row = {"round": "refit", **_fit_round(actor, rounds, ws, seed=seed)}
         row["seconds"] = time.time() - t0
         report["rounds"].append(row)
+        state.commit(report, time.time() - t0, (encoder_path, rounds, actor))
         log(f"[warm] refit: {report['refit']}; {row}")
 
     narrow_policy(model, ws.log_std)
@@ -322,10 +351,98 @@ def warm_start(
     transitions = [_transitions(d) for d in rounds]
     keys = [k for k in transitions[0] if all(k in t for t in transitions)]
     merged = {k: np.concatenate([t[k] for t in transitions]) for k in keys}
-    np.savez(out / "transitions.npz", **merged)
+    with atomic_path(out / "transitions.npz") as tmp:
+        np.savez(tmp, **merged)
     report["seconds"] = time.time() - t0
     write_atomic(out / "warm_start.json", json.dumps(report, indent=1, default=float))
+    state.remove()
     return report
+
+
+WARM_STATE = "warm_state"  # out_dir's folder of an unfinished warm start's checkpoints
+
+
+class WarmState:
+    """The checkpoints of an unfinished warm start, in one folder: profile.yaml (the run's
+    profile; a resume must match it), round_<k>.npz (each collection as flown; the
+    demonstrations are round 0, with their frames), encoder.pt and fit.pt (the encoder, the
+    actor's weights and every round's current features, which each refit of the encoder
+    changes, as of the last finished stage) and progress.json (the report so far, written
+    last: the stages it names are done). Every file is written atomically, so a run killed at
+    any point resumes from its last finished stage."""
+
+    def __init__(self, folder: Path) -> None:
+        self.dir = Path(folder)
+        self.progress = self.dir / "progress.json"
+
+    def open(self, prof: Profile, resume: bool) -> dict:
+        """The report of the finished stages (empty for a new run), after checking that a
+        leftover run may be resumed with `prof`."""
+        from mavca.checkpoints import check_same_profile
+
+        if not self.progress.is_file():
+            self.dir.mkdir(parents=True, exist_ok=True)
+            write_atomic(self.dir / "profile.yaml", yaml.safe_dump(prof.to_dict(), sort_keys=False))
+            return {"rounds": []}
+        report = json.loads(self.progress.read_text())
+        if not resume:
+            raise ValueError(
+                f"{self.dir.parent} holds an unfinished warm start (done: {last_stage(report)}); "
+                "pass resume=True (--resume) to continue it, or use another out_dir"
+            )
+        check_same_profile(self.dir / "profile.yaml", prof)
+        report["resumed_at"] = [*report.get("resumed_at", []), report["seconds"]]
+        return report
+
+    def save_round(self, k: int, data: dict) -> None:
+        with atomic_path(self.dir / f"round_{k}.npz") as tmp:
+            np.savez(tmp, **{key: v for key, v in data.items() if "feature" not in key})
+
+    def load_round(self, k: int) -> dict[str, np.ndarray]:
+        with np.load(self.dir / f"round_{k}.npz") as z:
+            return {key: z[key] for key in z.files}
+
+    def commit(self, report: dict, seconds: float, fit: dict | None = None) -> None:
+        """Mark the stages in `report` done; `fit` = (encoder path, rounds, actor) is saved
+        first."""
+        if fit is not None:
+            encoder_path, rounds, actor = fit
+            shutil.copyfile(encoder_path, self.dir / ".encoder.pt.tmp")
+            os.replace(self.dir / ".encoder.pt.tmp", self.dir / "encoder.pt")
+            state = {
+                "actor": actor.state_dict(),
+                "features": [(d["feature"], d["next_feature"]) for d in rounds],
+            }
+            with atomic_path(self.dir / "fit.pt") as tmp:
+                th.save(state, tmp)
+        report["seconds"] = seconds
+        write_atomic(self.progress, json.dumps(report, indent=1, default=float))
+
+    def restore(self, encoder_path: Path, rounds: list[dict]):  # noqa: ANN201
+        """The checkpoint's encoder, also put back at `encoder_path` (where the DAgger
+        workers read it), and its features put into `rounds` (as loaded)."""
+        from mavca.policy import load_depth_encoder
+
+        shutil.copyfile(self.dir / "encoder.pt", encoder_path)
+        fit = th.load(self.dir / "fit.pt", weights_only=False)
+        for data, (feature, next_feature) in zip(rounds, fit["features"], strict=True):
+            data.update(feature=feature, next_feature=next_feature)
+        return load_depth_encoder(encoder_path)
+
+    def load_actor(self, actor: Actor) -> None:
+        actor.load_state_dict(th.load(self.dir / "fit.pt", weights_only=False)["actor"])
+
+    def remove(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def last_stage(report: dict) -> str:
+    """A warm start's last finished stage, in words."""
+    if "refit" in report:
+        return "the last refit"
+    if report["rounds"]:
+        return f"DAgger round {report['rounds'][-1]['round']}"
+    return "the encoder's fit" if "encoder" in report else "the demonstrations"
 
 
 def _flown(data: dict, encoder, keep_frames: bool) -> dict[str, np.ndarray]:  # noqa: ANN001
@@ -502,5 +619,8 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profile", default="cpu")
     parser.add_argument("--out", required=True)
+    parser.add_argument(
+        "--resume", action="store_true", help="continue an unfinished warm start in --out"
+    )
     args = parser.parse_args()
-    warm_start(args.profile, args.out)
+    warm_start(args.profile, args.out, resume=args.resume)

@@ -146,8 +146,9 @@ def train(
     """Train SAC as the profile says; return the path of the deployable policy (policy.zip).
 
     resume=True continues from out_dir/checkpoints (model, replay buffer and step count) up to
-    the profile's total_steps; without a checkpoint it starts afresh. `seed` and `total_steps`
-    override the profile's values.
+    the profile's total_steps, and an unfinished warm start after its last finished stage
+    (`mavca.imitation.WarmState`); without a checkpoint it starts afresh. `seed` and
+    `total_steps` override the profile's values.
     """
     profile = load_profile(profile)
     if seed is not None:
@@ -186,7 +187,7 @@ def train(
     if pretrained:
         encoder_path = out_dir / "encoder.pt"
         if warm and not (out_dir / "warm_start.json").is_file():
-            warm_start(profile, out_dir)  # writes encoder.pt too
+            warm_start(profile, out_dir, resume=resume)  # writes encoder.pt too
         elif not encoder_path.is_file():
             pretrain_encoder(profile, encoder_path, progress=progress_bar)
         encoder = load_depth_encoder(encoder_path)

@@ -248,3 +248,60 @@ def test_offline_features_equal_those_flown_across_episode_and_worker_ends(tmp_p
     offline = imitation._features(flown, encoder)
     assert np.allclose(offline["feature"], flown["feature"], atol=1e-5)
     assert np.allclose(offline["next_feature"], flown["next_feature"], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_an_interrupted_warm_start_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
+    from mavca.imitation import WARM_STATE, warm_start
+
+    prof = _profile(dagger_rounds=2, refit_round_epochs=1, refit_epochs=1)
+    whole = warm_start(prof, tmp_path / "whole", log=lambda *_: None)
+    assert not (tmp_path / "whole" / WARM_STATE).exists()  # removed once done
+
+    calls = []
+    collect = imitation.collect_parallel
+
+    def killed_in_the_second_dagger_round(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:  # demonstrations, round 0, then round 1
+            raise KeyboardInterrupt
+        return collect(*args, **kwargs)
+
+    monkeypatch.setattr(imitation, "collect_parallel", killed_in_the_second_dagger_round)
+    out = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        warm_start(prof, out, log=lambda *_: None)
+    monkeypatch.setattr(imitation, "collect_parallel", collect)
+    assert not (out / "warm_start.json").exists()
+    with pytest.raises(ValueError, match="unfinished warm start.*DAgger round 0.*resume=True"):
+        warm_start(prof, out, log=lambda *_: None)
+    with pytest.raises(ValueError, match="warm_start.beta"):
+        warm_start(
+            _profile(dagger_rounds=2, refit_round_epochs=1, refit_epochs=1, beta=0.3),
+            out,
+            log=lambda *_: None,
+            resume=True,
+        )
+
+    logs = []
+    resumed = warm_start(prof, out, log=logs.append, resume=True)
+    assert logs[0].startswith("[warm] resumed after DAgger round 0")
+    assert [r["round"] for r in resumed["rounds"]] == [0, 1, 2, "refit"]
+    for a, b in zip(whole["rounds"], resumed["rounds"], strict=True):
+        assert {k: v for k, v in a.items() if k != "seconds"} == {
+            k: v for k, v in b.items() if k != "seconds"
+        }
+    assert resumed["refit"] == whole["refit"] and len(resumed["resumed_at"]) == 1
+    with (
+        np.load(tmp_path / "whole" / "transitions.npz") as z,
+        np.load(out / "transitions.npz") as y,
+    ):
+        assert z.files == y.files
+        for k in z.files:
+            assert np.array_equal(z[k], y[k]), k
+    a, b = (
+        SAC.load(d / "warm_model.zip", device="cpu").policy.actor for d in (tmp_path / "whole", out)
+    )
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert th.equal(x, y), name
+    assert not (out / WARM_STATE).exists()
