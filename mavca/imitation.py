@@ -402,13 +402,13 @@ class WarmState:
         with np.load(self.dir / f"round_{k}.npz") as z:
             return {key: z[key] for key in z.files}
 
-    def commit(self, report: dict, seconds: float, fit: dict | None = None) -> None:
+    def commit(self, report: dict, seconds: float, fit: tuple | None = None) -> None:
         """Mark the stages in `report` done; `fit` = (encoder path, rounds, actor) is saved
         first."""
         if fit is not None:
             encoder_path, rounds, actor = fit
-            shutil.copyfile(encoder_path, self.dir / ".encoder.pt.tmp")
-            os.replace(self.dir / ".encoder.pt.tmp", self.dir / "encoder.pt")
+            with atomic_path(self.dir / "encoder.pt") as tmp:
+                shutil.copyfile(encoder_path, tmp)
             state = {
                 "actor": actor.state_dict(),
                 "features": [(d["feature"], d["next_feature"]) for d in rounds],
