@@ -291,18 +291,19 @@ def warm_start(
     if "encoder" in report:  # resumed: the encoder, features and actor of the last stage
         rounds = [_flown(demos, None, keep_frames=keep)]
         rounds += [state.load_round(k) for k in range(1, min(len(done), ws.dagger_rounds) + 1)]
-        encoder = state.restore(encoder_path, rounds)
+        encoder, actor_state = state.restore(encoder_path, rounds)
     else:
         encoder, enc_report = fit_depth_encoder(demos["image"], demos["target"], prof)
         save_depth_encoder(encoder, encoder_path, report=json.dumps(enc_report, default=float))
         report["encoder"] = {k: v for k, v in enc_report.items() if k != "history"}
         log(f"[warm] encoder: {report['encoder']} ({time.time() - t0:.0f} s)")
         rounds = [_flown(demos, encoder, keep_frames=keep)]
+        actor_state = None
     del demos
     model = feature_model(prof, rounds[0]["feature"].shape[1], prof.seed)
     actor = Actor(model.policy.actor)
-    if done:
-        state.load_actor(actor)
+    if actor_state is not None:
+        actor.load_state_dict(actor_state)
     else:
         state.commit(report, time.time() - t0, (encoder_path, rounds, actor))
     for r in range(len(done), ws.dagger_rounds + 1):
@@ -418,19 +419,17 @@ class WarmState:
         report["seconds"] = seconds
         write_atomic(self.progress, json.dumps(report, indent=1, default=float))
 
-    def restore(self, encoder_path: Path, rounds: list[dict]):  # noqa: ANN201
-        """The checkpoint's encoder, also put back at `encoder_path` (where the DAgger
-        workers read it), and its features put into `rounds` (as loaded)."""
+    def restore(self, encoder_path: Path, rounds: list[dict]) -> tuple:
+        """(encoder, actor state dict) of the checkpoint; the encoder is also put back at
+        `encoder_path` (where the DAgger workers read it), its features into `rounds` (as
+        loaded)."""
         from mavca.policy import load_depth_encoder
 
         shutil.copyfile(self.dir / "encoder.pt", encoder_path)
         fit = th.load(self.dir / "fit.pt", weights_only=False)
         for data, (feature, next_feature) in zip(rounds, fit["features"], strict=True):
             data.update(feature=feature, next_feature=next_feature)
-        return load_depth_encoder(encoder_path)
-
-    def load_actor(self, actor: Actor) -> None:
-        actor.load_state_dict(th.load(self.dir / "fit.pt", weights_only=False)["actor"])
+        return load_depth_encoder(encoder_path), fit["actor"]
 
     def remove(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
