@@ -201,13 +201,17 @@ def pretrain_encoder(
     init_encoder: str | Path | None = None,
     epochs: int | None = None,
     frames_path: str | Path | None = None,
+    mix_frames: str | Path | None = None,
 ) -> dict:
     """Collect frames, fit a `DepthEncoder`, save it to `out_path` and its report next to it
     (.json: frame counts, seconds, train/val MSE, val R^2 against the val mean, the
     randomization if any). `init_encoder` (an encoder file, or a policy zip for its frozen
     encoder) continues that encoder's fit, for `epochs` (default: the profile's).
     `frames_path` keeps the collected frames (`cached_frames`), so that fits with other
-    settings, or a rerun after an interruption, do not collect them again."""
+    settings, or a rerun after an interruption, do not collect them again. `mix_frames` (an
+    .npz with `images` and `targets`, e.g. another collection's cache) adds its frames to every
+    epoch's training frames, never to the validation: a randomized fit that keeps seeing the
+    plain corridors."""
     profile = load_profile(profile)
     pre = profile.pretrain
     if pre is None:
@@ -219,12 +223,17 @@ def pretrain_encoder(
     if init_encoder is not None:
         encoder = load_encoder(init_encoder)
         encoder.requires_grad_(True)  # a policy's encoder comes frozen
+    extra = None
+    if mix_frames is not None:
+        extra = _mix_frames(mix_frames, images, targets)
     encoder, report = fit_depth_encoder(
-        images, targets, profile, progress, encoder=encoder, epochs=epochs
+        images, targets, profile, progress, extra=extra, encoder=encoder, epochs=epochs
     )
     report.update(data_seconds=round(t_data, 1), seconds=round(time.time() - t0, 1))
     if init_encoder is not None:
         report["init_encoder"] = str(init_encoder)
+    if mix_frames is not None:
+        report["mix_frames"] = str(mix_frames)
     if pre.randomize is not None:
         report["randomize"] = dataclasses.asdict(pre.randomize)
     out_path = Path(out_path)
@@ -232,6 +241,23 @@ def pretrain_encoder(
         save_depth_encoder(encoder, tmp, grid=list(pre.grid), depth_max=pre.depth_max)
     write_atomic(out_path.with_suffix(".json"), json.dumps(report, indent=1))
     return report
+
+
+def _mix_frames(
+    path: str | Path, images: np.ndarray, targets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (images, targets) of an .npz of frames; ValueError unless they are shaped as the
+    fit's own frames."""
+    with np.load(path) as z:
+        if "images" not in z or "targets" not in z:
+            raise ValueError(f"{path} has no 'images' and 'targets' arrays: {sorted(z.files)}")
+        extra = z["images"], z["targets"]
+    if extra[0].shape[1:] != images.shape[1:] or extra[1].shape[1:] != targets.shape[1:]:
+        raise ValueError(
+            f"{path} holds frames {extra[0].shape[1:]} with targets {extra[1].shape[1:]}; "
+            f"the fit's are {images.shape[1:]} with {targets.shape[1:]}"
+        )
+    return extra
 
 
 # pretrain settings the frames do not depend on: the fit's and the encoder's architecture
@@ -306,6 +332,11 @@ def main(argv: list[str] | None = None) -> None:
         "--seed", type=int, help="seed of the collection and fit (default: profile's)"
     )
     parser.add_argument("--frames-cache", help="an .npz that keeps the collected frames for reuse")
+    parser.add_argument(
+        "--mix-frames",
+        help="an .npz of further training frames (images, targets; e.g. a plain collection's "
+        "--frames-cache) added to every epoch, never validated on",
+    )
     parser.add_argument("--torch-threads", type=int, default=1)
     a = parser.parse_args(argv)
     th.set_num_threads(a.torch_threads)
@@ -316,7 +347,12 @@ def main(argv: list[str] | None = None) -> None:
     changes.update({key: value for key, value in given.items() if value is not None})
     profile = with_changes(a.profile, pretrain=changes)
     report = pretrain_encoder(
-        profile, a.out, init_encoder=a.init, epochs=a.epochs, frames_path=a.frames_cache
+        profile,
+        a.out,
+        init_encoder=a.init,
+        epochs=a.epochs,
+        frames_path=a.frames_cache,
+        mix_frames=a.mix_frames,
     )
     print(json.dumps({k: v for k, v in report.items() if k not in ("history", "randomize")}))
 

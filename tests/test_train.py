@@ -18,6 +18,7 @@ from mavca.policy import (
     PretrainedEncoderExtractor,
     ResNet34Extractor,
     load_depth_encoder,
+    to_nchw,
 )
 
 th.set_num_threads(1)
@@ -309,15 +310,49 @@ def test_encode_observations_wrapper_shapes():
 def test_pretrain_cli_passes_its_fit_settings_on(monkeypatch, tmp_path):
     seen = {}
 
-    def fake_pretrain(profile, out, init_encoder=None, epochs=None, frames_path=None):
+    def fake_pretrain(
+        profile, out, init_encoder=None, epochs=None, frames_path=None, mix_frames=None
+    ):
         seen.update(pre=profile.pretrain, out=out, epochs=epochs, frames=frames_path)
+        seen.update(mix=mix_frames)
         return {"n_frames": 0}
 
     monkeypatch.setattr(pretrain, "pretrain_encoder", fake_pretrain)
     args = ["--profile", "smoke", "--frames", "7", "--epochs", "2", "--seed", "3"]
     args += ["--randomize", str(randomization.DEFAULT_SETTINGS), "--out", str(tmp_path / "e.pt")]
-    pretrain.main([*args, "--frames-cache", str(tmp_path / "f.npz")])
+    pretrain.main([*args, "--frames-cache", str(tmp_path / "f.npz"), "--mix-frames", "m.npz"])
     pre = seen["pre"]
     assert (pre.n_frames, pre.seed) == (7, 3)
     assert pre.randomize == randomization.load_settings()
     assert seen["epochs"] == 2 and seen["frames"] == str(tmp_path / "f.npz")
+    assert seen["mix"] == "m.npz"
+
+
+def test_mixed_frames_are_trained_on_and_never_validated_on(tmp_path):
+    small = {"n_frames": 20, "max_episode_steps": 5, "epochs": 15, "channels": [4, 4]}
+    small.update(kernels=[3, 3], strides=[2, 2], grid=[1, 8], embed_dim=8, head="linear")
+    p = fake("smoke", pretrain=small)
+    images, targets = pretrain.cached_frames(p, tmp_path / "frames.npz")
+    # the same frames again, every cell touching: a fit that trains on them reads nearer
+    mix = tmp_path / "mix.npz"
+    np.savez(mix, images=np.repeat(images, 4, 0), targets=np.ones((80, *targets.shape[1:])))
+    plain = pretrain.pretrain_encoder(
+        p, tmp_path / "plain.pt", False, frames_path=tmp_path / "frames.npz"
+    )
+    mixed = pretrain.pretrain_encoder(
+        p, tmp_path / "mixed.pt", False, mix_frames=mix, frames_path=tmp_path / "frames.npz"
+    )
+    assert mixed["n_extra"] == 80 and mixed["mix_frames"] == str(mix)
+    assert mixed["n_val"] == plain["n_val"] > 0 and "n_extra" not in plain
+    x = th.as_tensor(images)
+    near = {}
+    for name in ("plain", "mixed"):
+        with th.no_grad():
+            encoder = load_depth_encoder(tmp_path / f"{name}.pt")
+            near[name] = float(encoder(to_nchw(x, False)).mean())
+    assert near["mixed"] > near["plain"] + 0.2
+    np.savez(mix, images=images[:, :16], targets=targets[:, :, :4])
+    with pytest.raises(ValueError, match="the fit's are"):
+        pretrain.pretrain_encoder(
+            p, tmp_path / "bad.pt", False, mix_frames=mix, frames_path=tmp_path / "frames.npz"
+        )
