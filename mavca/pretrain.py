@@ -246,12 +246,15 @@ def pretrain_encoder(
 def _mix_frames(
     path: str | Path, images: np.ndarray, targets: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The (images, targets) of an .npz of frames; ValueError unless they are shaped as the
-    fit's own frames."""
+    """The (images, targets) of an .npz of frames, in the dtypes of the fit's own; ValueError
+    unless they are shaped as those."""
     with np.load(path) as z:
         if "images" not in z or "targets" not in z:
             raise ValueError(f"{path} has no 'images' and 'targets' arrays: {sorted(z.files)}")
-        extra = z["images"], z["targets"]
+        extra = (
+            z["images"].astype(images.dtype, copy=False),
+            z["targets"].astype(targets.dtype, copy=False),
+        )
     if extra[0].shape[1:] != images.shape[1:] or extra[1].shape[1:] != targets.shape[1:]:
         raise ValueError(
             f"{path} holds frames {extra[0].shape[1:]} with targets {extra[1].shape[1:]}; "
