@@ -31,6 +31,7 @@ import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch as th
@@ -44,6 +45,9 @@ from mavca.expert import Expert
 from mavca.pretrain import fit_depth_encoder
 from mavca.profiles import Profile, RandomizeArgs, load_profile
 from mavca.randomization import RandomizedTeleopEnv, TextureBank, draw_episode, texture_bank
+
+if TYPE_CHECKING:
+    from mavca.policy import DepthEncoder
 
 
 def collect(
@@ -419,7 +423,7 @@ class WarmState:
         report["seconds"] = seconds
         write_atomic(self.progress, json.dumps(report, indent=1, default=float))
 
-    def restore(self, encoder_path: Path, rounds: list[dict]) -> tuple:
+    def restore(self, encoder_path: Path, rounds: list[dict]) -> tuple[DepthEncoder, dict]:
         """(encoder, actor state dict) of the checkpoint; the encoder is also put back at
         `encoder_path` (where the DAgger workers read it), its features into `rounds` (as
         loaded)."""
